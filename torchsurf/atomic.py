@@ -1,0 +1,48 @@
+"""Atomic output files: write to a temporary sibling, then rename over the target.
+
+A crash or an exception mid-write never leaves a truncated output, and an existing file is only
+replaced when the caller says so.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Iterable, Iterator
+
+from .errors import InputError
+
+
+def check_output_path(path: str | os.PathLike, overwrite: bool = False,
+                      inputs: Iterable[str | os.PathLike] = ()) -> Path:
+    """Resolve ``path`` and refuse to clobber an input or (unless ``overwrite``) an existing file."""
+    out = Path(path).expanduser().resolve()
+    for src in inputs:
+        if Path(src).expanduser().resolve() == out:
+            raise InputError(f"output path {out} is one of the inputs; choose another path")
+    if out.exists() and not overwrite:
+        raise InputError(f"output path {out} exists; pass overwrite=True to replace it")
+    if out.is_dir():
+        raise InputError(f"output path {out} is a directory")
+    return out
+
+
+@contextmanager
+def atomic_path(path: str | os.PathLike, overwrite: bool = False,
+                inputs: Iterable[str | os.PathLike] = ()) -> Iterator[Path]:
+    """Yield a temporary path in the target's folder; on success rename it to ``path``.
+
+    The temporary keeps the target's suffix so writers that pick a format by extension work.
+    """
+    out = check_output_path(path, overwrite, inputs)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix, dir=out.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
