@@ -1,0 +1,102 @@
+"""Sparsity patterns built once per topology, so operators only refresh their values.
+
+A naive ``sparse_coo_tensor(...).coalesce()`` sorts every entry on every call (measured ~8x
+slower than libigl). Here the sort runs once per topology; afterwards an operator is a gather of
+per-element values into the coalesced order, differentiable in those values.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from ..structures.topology import Topology
+
+
+@dataclass(frozen=True)
+class Pattern:
+    """Coalesced sparsity pattern of an (m, n) matrix whose values are ``source[perm]``."""
+
+    indices: torch.Tensor  # (2, nnz) long, row-major sorted
+    perm: torch.Tensor  # (nnz,) long into the source value vector
+    shape: tuple[int, int]
+
+    def build(self, source: torch.Tensor) -> torch.Tensor:
+        """Coalesced COO tensor with values ``source[perm]`` (autograd flows into ``source``)."""
+        return torch.sparse_coo_tensor(self.indices, source[self.perm], self.shape, is_coalesced=True,
+                                       check_invariants=False)
+
+
+def _pattern(rows: torch.Tensor, cols: torch.Tensor, shape: tuple[int, int]) -> Pattern:
+    perm = torch.argsort(rows * shape[1] + cols)
+    return Pattern(torch.stack([rows[perm], cols[perm]]), perm, shape)
+
+
+def _cached(topo: Topology, name: str, make):
+    if name not in topo.cache:
+        topo.cache[name] = make()
+    return topo.cache[name]
+
+
+def vertex_pattern(topo: Topology) -> Pattern:
+    """(V, V) pattern of diagonal + both half-edges of every edge.
+
+    Source layout: ``V`` diagonal values, then the ``2E`` half-edge slots (slot ``2e`` is entry
+    ``(edges[e,0], edges[e,1])``, slot ``2e+1`` the transposed entry).
+    """
+    def make():
+        n = topo.n_verts
+        ar = torch.arange(n, device=topo.device)
+        e = topo.edges
+        rows = torch.cat([ar, e.reshape(-1)])
+        cols = torch.cat([ar, e.flip(1).reshape(-1)])
+        return _pattern(rows, cols, (n, n))
+
+    return _cached(topo, "vertex_pattern", make)
+
+
+def gradient_pattern(topo: Topology) -> Pattern:
+    """(3F, V) pattern of the per-face gradient; source layout ``(F, 3 corners, 3 xyz)`` flattened."""
+    def make():
+        f = topo.faces
+        nf = f.shape[0]
+        rows = (3 * torch.arange(nf, device=f.device)[:, None, None]
+                + torch.arange(3, device=f.device)[None, None, :]).expand(nf, 3, 3)
+        cols = f[:, :, None].expand(nf, 3, 3)
+        return _pattern(rows.reshape(-1), cols.reshape(-1), (3 * nf, topo.n_verts))
+
+    return _cached(topo, "gradient_pattern", make)
+
+
+def divergence_pattern(topo: Topology) -> Pattern:
+    """(V, 3F) pattern, the transpose of :func:`gradient_pattern`; same source layout."""
+    def make():
+        f = topo.faces
+        nf = f.shape[0]
+        cols = (3 * torch.arange(nf, device=f.device)[:, None, None]
+                + torch.arange(3, device=f.device)[None, None, :]).expand(nf, 3, 3)
+        rows = f[:, :, None].expand(nf, 3, 3)
+        return _pattern(rows.reshape(-1), cols.reshape(-1), (topo.n_verts, 3 * nf))
+
+    return _cached(topo, "divergence_pattern", make)
+
+
+def normal_jump_pattern(topo: Topology) -> Pattern:
+    """(E, F) pattern with entries at both faces of every interior edge; source layout
+    ``(E_interior, 2)`` flattened (lower face first)."""
+    def make():
+        ef = topo.edge_faces
+        interior = torch.nonzero(ef[:, 1] >= 0).reshape(-1)
+        rows = interior[:, None].expand(-1, 2).reshape(-1)
+        return _pattern(rows, ef[interior].reshape(-1), (topo.n_edges, topo.faces.shape[0]))
+
+    return _cached(topo, "normal_jump_pattern", make)
+
+
+def diagonal(values: torch.Tensor) -> torch.Tensor:
+    """(n, n) coalesced sparse diagonal matrix from ``values`` (n,)."""
+    n = values.shape[0]
+    ar = torch.arange(n, device=values.device)
+    return torch.sparse_coo_tensor(torch.stack([ar, ar]), values, (n, n), is_coalesced=True,
+                                   check_invariants=False)

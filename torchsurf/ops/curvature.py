@@ -1,0 +1,54 @@
+"""Discrete curvature: mean-curvature normal (thesis (1.25)) and angle-defect Gaussian curvature.
+
+With outward-oriented faces, ``M^{-1} C V ≈ 2 H n`` (because ``Delta_S X = -2 H n`` and
+``Delta_h = -M^{-1} C``), so ``H > 0`` on convex regions; a sphere of radius r has ``H = 1/r``.
+Curvature is undefined on the boundary: those vertices get NaN.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from ..linalg import spmm
+from ..structures.meshes import Meshes
+from .geometry import corner_angles, vertex_normals
+from .laplacian import cotmatrix
+from .mass import vertex_areas
+
+
+def _mask_boundary(x: torch.Tensor, meshes: Meshes) -> torch.Tensor:
+    b = meshes.topology.is_boundary_vertex
+    b = b[:, None] if x.ndim == 2 else b
+    return torch.where(b, torch.full_like(x, float("nan")), x)
+
+
+def mean_curvature_normal(meshes: Meshes, mass: str = "voronoi") -> torch.Tensor:
+    """(V, 3) ``K_i = (M^{-1} C V)_i ≈ 2 H_i n_i``; NaN on boundary vertices."""
+    v = meshes.verts_packed()
+    k = spmm(cotmatrix(meshes), v) / vertex_areas(meshes, mass)[:, None]
+    return _mask_boundary(k, meshes)
+
+
+def mean_curvature(meshes: Meshes, mass: str = "voronoi") -> torch.Tensor:
+    """(V,) signed mean curvature ``H_i = K_i . n_i / 2`` with area-weighted vertex normals
+    (positive on convex regions of an outward-oriented surface); NaN on boundary vertices.
+    The thesis' unsigned estimate is ``mean_curvature_normal(...).norm(dim=1) / 2``."""
+    n = vertex_normals(meshes.verts_packed(), meshes.faces_packed(), "area")
+    return 0.5 * (mean_curvature_normal(meshes, mass) * n).sum(1)
+
+
+def angle_defect(meshes: Meshes) -> torch.Tensor:
+    """(V,) integrated Gaussian curvature ``2 pi - sum of angles`` (``pi - sum`` on the boundary,
+    the geodesic-curvature term). Summed over a closed mesh it is exactly ``2 pi chi``."""
+    f = meshes.faces_packed()
+    total = corner_angles(meshes.verts_packed(), f)
+    s = total.new_zeros(meshes.verts_packed().shape[0]).index_add(0, f.reshape(-1), total.reshape(-1))
+    full = torch.where(meshes.topology.is_boundary_vertex, math.pi, 2 * math.pi)
+    return full.to(s.dtype) - s
+
+
+def gaussian_curvature(meshes: Meshes, mass: str = "voronoi") -> torch.Tensor:
+    """(V,) pointwise Gaussian curvature ``angle_defect / A_i`` (``1/r^2`` on a sphere)."""
+    return angle_defect(meshes) / vertex_areas(meshes, mass)

@@ -1,0 +1,109 @@
+"""Per-face, per-corner, per-edge and per-vertex geometry (differentiable in the vertices).
+
+Functions take packed tensors — ``verts`` (V, 3) and ``faces`` (F, 3) with global indices — so
+they work unchanged on a whole :class:`~torchsurf.structures.Meshes` batch.
+Corner ``c`` of face ``f`` is ``faces[f, c]``; its two edges are ``a = v[c+1] - v[c]`` and
+``b = v[c+2] - v[c]``.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from ..errors import InputError
+from ..structures.topology import NEXT, PREV, Topology
+
+
+def _safe_norm(x: torch.Tensor, dim: int = -1, keepdim: bool = False) -> torch.Tensor:
+    """Euclidean norm with a zero (not NaN) gradient at zero."""
+    sq = (x * x).sum(dim, keepdim=keepdim)
+    pos = sq > 0
+    return torch.where(pos, sq.clamp(min=torch.finfo(x.dtype).tiny).sqrt(), torch.zeros_like(sq))
+
+
+def face_corners(verts: torch.Tensor, faces: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Corner edge vectors: ``a[f,c] = v_{c+1} - v_c`` and ``b[f,c] = v_{c+2} - v_c``, (F, 3, 3)."""
+    p = verts[faces]  # (F, 3 corners, 3 xyz)
+    return p[:, NEXT.to(p.device)] - p, p[:, PREV.to(p.device)] - p
+
+
+def face_cross(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """(F, 3) un-normalised normals ``(v1 - v0) x (v2 - v0)``; length = twice the area."""
+    p = verts[faces]
+    return torch.linalg.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], dim=1)
+
+
+def face_areas(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """(F,) triangle areas."""
+    return 0.5 * _safe_norm(face_cross(verts, faces))
+
+
+def face_normals(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """(F, 3) unit normals (thesis (1.19)), right-handed in the face order; zero for
+    zero-area faces."""
+    n = face_cross(verts, faces)
+    length = _safe_norm(n, keepdim=True)
+    return torch.where(length > 0, n / length.clamp(min=torch.finfo(n.dtype).tiny), torch.zeros_like(n))
+
+
+def corner_angles(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """(F, 3) interior angle at each corner, ``atan2(|a x b|, a . b)`` (stable near 0 and pi)."""
+    a, b = face_corners(verts, faces)
+    return torch.atan2(_safe_norm(torch.linalg.cross(a, b, dim=-1)), (a * b).sum(-1))
+
+
+def corner_cotangents(verts: torch.Tensor, faces: torch.Tensor, eps: float = 0.0) -> torch.Tensor:
+    """(F, 3) cotangent of the angle at each corner, ``a . b / |a x b|``.
+
+    ``eps`` bounds ``|a x b|`` from below (absolute); degenerate faces otherwise give inf.
+    """
+    a, b = face_corners(verts, faces)
+    cross = _safe_norm(torch.linalg.cross(a, b, dim=-1))
+    return (a * b).sum(-1) / cross.clamp(min=eps) if eps > 0 else (a * b).sum(-1) / cross
+
+
+def edge_lengths(verts: torch.Tensor, edges: torch.Tensor) -> torch.Tensor:
+    """(E,) lengths of ``edges`` (E, 2)."""
+    return _safe_norm(verts[edges[:, 0]] - verts[edges[:, 1]])
+
+
+def vertex_normals(verts: torch.Tensor, faces: torch.Tensor, weighting: str = "area") -> torch.Tensor:
+    """(V, 3) unit vertex normals: normalised sum of incident face normals (thesis §1.2.2).
+
+    Args:
+        weighting: ``"area"`` (face area; the robust default), ``"uniform"`` (every face 1) or
+            ``"angle"`` (the face's angle at the vertex). Zero-area faces contribute nothing;
+            isolated vertices get a zero normal.
+    """
+    n = face_normals(verts, faces)
+    if weighting == "area":
+        contrib = face_cross(verts, faces)[:, None, :].expand(-1, 3, -1)
+    elif weighting == "uniform":
+        contrib = n[:, None, :].expand(-1, 3, -1)
+    elif weighting == "angle":
+        contrib = corner_angles(verts, faces)[..., None] * n[:, None, :]
+    else:
+        raise InputError(f"weighting must be 'area', 'uniform' or 'angle', got {weighting!r}")
+    acc = torch.zeros_like(verts).index_add(0, faces.reshape(-1), contrib.reshape(-1, 3))
+    length = _safe_norm(acc, keepdim=True)
+    return torch.where(length > 0, acc / length.clamp(min=torch.finfo(acc.dtype).tiny), torch.zeros_like(acc))
+
+
+def dihedral_angles(verts: torch.Tensor, topo: Topology) -> torch.Tensor:
+    """(E,) angle between the normals of the two faces of each edge, in ``[0, pi]``
+    (0 = flat); NaN on boundary edges. The sharp-edge mask of ch. 2 thresholds this at 30°."""
+    n = face_normals(verts, topo.faces)
+    ef = topo.edge_faces
+    na, nb = n[ef[:, 0]], n[ef[:, 1].clamp(min=0)]
+    ang = torch.atan2(_safe_norm(torch.linalg.cross(na, nb, dim=-1)), (na * nb).sum(-1))
+    return torch.where(ef[:, 1] >= 0, ang, torch.full_like(ang, float("nan")))
+
+
+def mean_edge_length(verts: torch.Tensor, topo: Topology, edge_batch: torch.Tensor | None = None,
+                     n_meshes: int = 1) -> torch.Tensor:
+    """(B,) mean edge length per mesh (``edge_batch`` (E,) gives each edge's mesh)."""
+    length = edge_lengths(verts, topo.edges)
+    if edge_batch is None:
+        return length.mean().reshape(1)
+    total = length.new_zeros(n_meshes).index_add(0, edge_batch, length)
+    return total / torch.bincount(edge_batch, minlength=n_meshes).clamp(min=1)

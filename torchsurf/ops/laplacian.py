@@ -1,0 +1,124 @@
+"""Graph and cotangent Laplacians (thesis (1.20)–(1.24)), block-diagonal over a batch.
+
+Sign convention: every matrix returned here is ``D - W`` — positive semidefinite for symmetric
+non-negative weights, ``(L f)_i = sum_j w_ij (f_i - f_j)``, rows summing to zero. The analyst's
+Laplace–Beltrami operator is ``Delta_h = -M^{-1} C`` with ``C = cotmatrix(meshes)``.
+
+Mapping to libigl: ``cotmatrix(meshes) == -igl.cotmatrix(V, F)`` (libigl returns the negative
+semidefinite ``W - D`` with the same ``(cot a + cot b) / 2`` weights).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from ..errors import InputError
+from ..structures.meshes import Meshes
+from ..structures.topology import PREV
+from .assembly import vertex_pattern
+from .geometry import corner_cotangents, edge_lengths, face_corners, _safe_norm
+from .mass import vertex_areas
+
+WEIGHTS = ("uniform", "scale_umbrella", "kernel", "cotan", "mean_value")
+NORMALIZE = ("none", "row", "sym", "area")
+
+
+def cotan_edge_weights(meshes: Meshes, clamp_negative: bool = False) -> torch.Tensor:
+    """(E,) symmetric cotangent weights ``(cot alpha_ij + cot beta_ij) / 2``; boundary edges
+    keep their single term. ``clamp_negative`` zeroes negative weights (obtuse pairs)."""
+    topo = meshes.topology
+    cot = corner_cotangents(meshes.verts_packed(), topo.faces)
+    w = cot.new_zeros(topo.n_edges).index_add(0, topo.face_edges.reshape(-1), 0.5 * cot.reshape(-1))
+    return w.clamp(min=0) if clamp_negative else w
+
+
+def mean_value_halfedge_weights(meshes: Meshes) -> torch.Tensor:
+    """(2E,) Floater mean-value weights ``(tan(g/2) + tan(d/2)) / l_ij`` per half-edge slot
+    (``2e``: ``edges[e,0] -> edges[e,1]``); ``g, d`` are the angles at the origin in the two
+    faces of the edge. Not symmetric. Uses ``tan(t/2) = |a x b| / (|a||b| + a . b)``."""
+    topo = meshes.topology
+    a, b = face_corners(meshes.verts_packed(), topo.faces)
+    la, lb = _safe_norm(a), _safe_norm(b)
+    half_tan = _safe_norm(torch.linalg.cross(a, b, dim=-1)) / (la * lb + (a * b).sum(-1))
+    slot_ij = topo.halfedge_slot  # corner c -> c+1 is edge a
+    slot_ik = topo.halfedge_slot[:, PREV.to(a.device)] ^ 1  # reverse of (c+2 -> c) is edge b
+    w = a.new_zeros(2 * topo.n_edges)
+    w.index_add_(0, slot_ij.reshape(-1), (half_tan / la).reshape(-1))
+    w.index_add_(0, slot_ik.reshape(-1), (half_tan / lb).reshape(-1))
+    return w
+
+
+def halfedge_weights(meshes: Meshes, weights: str = "cotan", sigma: torch.Tensor | float | None = None,
+                     clamp_negative: bool = False) -> torch.Tensor:
+    """(2E,) raw weights ``w̄_ij`` per half-edge slot (see :mod:`torchsurf.structures.topology`).
+
+    Args:
+        weights: ``"uniform"`` (1), ``"scale_umbrella"`` (``1 / l_ij``), ``"kernel"``
+            (``exp(-l_ij^2 / sigma^2)``), ``"cotan"``, ``"mean_value"``.
+        sigma: heat-kernel width, scalar or (B,) per mesh; default the mesh's mean edge length.
+    """
+    if weights not in WEIGHTS:
+        raise InputError(f"weights must be one of {WEIGHTS}, got {weights!r}")
+    topo = meshes.topology
+    v = meshes.verts_packed()
+    if weights == "cotan":
+        return cotan_edge_weights(meshes, clamp_negative).repeat_interleave(2)
+    if weights == "mean_value":
+        return mean_value_halfedge_weights(meshes)
+    if weights == "uniform":
+        return v.new_ones(2 * topo.n_edges)
+    length = edge_lengths(v, topo.edges)
+    if weights == "scale_umbrella":
+        return (1 / length).repeat_interleave(2)
+    eb = meshes.edge_batch
+    if sigma is None:
+        total = length.new_zeros(len(meshes)).index_add(0, eb, length.detach())
+        sigma = total / torch.bincount(eb, minlength=len(meshes)).clamp(min=1)
+    sigma = torch.as_tensor(sigma, dtype=v.dtype, device=v.device).reshape(-1)
+    if sigma.numel() not in (1, len(meshes)) or not bool((sigma > 0).all()):
+        raise InputError(f"sigma must be positive, one value or one per mesh; got {sigma.tolist()}")
+    s = sigma[eb] if sigma.numel() > 1 else sigma
+    return torch.exp(-(length / s) ** 2).repeat_interleave(2)
+
+
+def laplacian(meshes: Meshes, weights: str = "cotan", normalize: str = "none", *,
+              sigma: torch.Tensor | float | None = None, mass: str = "voronoi",
+              clamp_negative: bool = False) -> torch.Tensor:
+    """(V, V) coalesced sparse COO Laplacian ``D - W`` in one of four normalisations.
+
+    With raw half-edge weights ``w̄_ij`` (:func:`halfedge_weights`) and ``d_i = sum_j w̄_ij``:
+
+    ========  ==========================  =============================================
+    none      ``D̄ - W̄``                   stiffness; symmetric for symmetric weights
+    row       ``I - D̄^{-1} W̄``            thesis (1.20)-(1.22); ``"uniform"`` = umbrella
+    sym       ``I - D̄^{-1/2} W̄ D̄^{-1/2}``  symmetric spectral variant
+    area      ``M^{-1} (D̄ - W̄)``           thesis (1.23) with ``"cotan"``; ``= -Delta_h``
+    ========  ==========================  =============================================
+
+    Rows sum to zero in every normalisation; vertices without edges get an all-zero row.
+    Values are differentiable in the vertex positions; the sparsity pattern is cached on the
+    topology, so repeated calls only recompute values.
+    """
+    if normalize not in NORMALIZE:
+        raise InputError(f"normalize must be one of {NORMALIZE}, got {normalize!r}")
+    topo = meshes.topology
+    w = halfedge_weights(meshes, weights, sigma, clamp_negative)
+    origin = topo.edges.reshape(-1)
+    target = topo.edges.flip(1).reshape(-1)
+    deg = w.new_zeros(topo.n_verts).index_add(0, origin, w)
+    if normalize == "none":
+        diag, off = deg, w
+    elif normalize == "area":
+        area = vertex_areas(meshes, mass)
+        diag, off = deg / area, w / area[origin]
+    else:
+        has = deg != 0
+        safe = torch.where(has, deg, torch.ones_like(deg))
+        diag = has.to(w.dtype)
+        off = w / safe[origin] if normalize == "row" else w / torch.sqrt(safe[origin] * safe[target])
+    return vertex_pattern(topo).build(torch.cat([diag, -off]))
+
+
+def cotmatrix(meshes: Meshes) -> torch.Tensor:
+    """(V, V) cotangent stiffness matrix ``C`` (PSD, ``D - W``); ``C == -igl.cotmatrix``."""
+    return laplacian(meshes, "cotan", "none")

@@ -1,0 +1,94 @@
+"""Parametric test surfaces (thesis §1.1: tessellation of a parametric domain).
+
+Each function returns ``(verts, faces)``: (V, 3) float64 and (F, 3) long tensors with outward
+(counter-clockwise seen from outside) orientation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from ..errors import InputError
+
+
+def icosphere(subdivisions: int = 3, radius: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Loop-subdivided icosahedron projected on the sphere of ``radius``: 20·4^s faces."""
+    import trimesh
+
+    if subdivisions < 0:
+        raise InputError(f"subdivisions must be >= 0, got {subdivisions}")
+    m = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
+    v = torch.as_tensor(m.vertices, dtype=torch.float64)
+    v = radius * v / v.norm(dim=1, keepdim=True)
+    return v, torch.as_tensor(m.faces, dtype=torch.long)
+
+
+def _grid_faces(nu: int, nv: int, wrap_u: bool, wrap_v: bool) -> torch.Tensor:
+    """Two triangles per cell of an (nu x nv) vertex grid, index ``u * nv + v``."""
+    cu = nu if wrap_u else nu - 1
+    cv = nv if wrap_v else nv - 1
+    u, v = torch.meshgrid(torch.arange(cu), torch.arange(cv), indexing="ij")
+    u, v = u.reshape(-1), v.reshape(-1)
+    u1, v1 = (u + 1) % nu, (v + 1) % nv
+    a, b, c, d = u * nv + v, u1 * nv + v, u1 * nv + v1, u * nv + v1
+    return torch.cat([torch.stack([a, b, c], 1), torch.stack([a, c, d], 1)])
+
+
+def torus(n_major: int = 64, n_minor: int = 32, major: float = 1.0, minor: float = 0.3
+          ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Torus of radii ``major > minor`` on an ``n_major x n_minor`` grid: 2·n_major·n_minor faces."""
+    if not 0 < minor < major:
+        raise InputError(f"torus needs 0 < minor < major, got minor={minor}, major={major}")
+    if n_major < 3 or n_minor < 3:
+        raise InputError("torus needs at least 3 samples in each direction")
+    t = torch.arange(n_major, dtype=torch.float64) * (2 * math.pi / n_major)
+    s = torch.arange(n_minor, dtype=torch.float64) * (2 * math.pi / n_minor)
+    t, s = torch.meshgrid(t, s, indexing="ij")
+    r = major + minor * torch.cos(s)
+    v = torch.stack([r * torch.cos(t), r * torch.sin(t), minor * torch.sin(s)], -1).reshape(-1, 3)
+    return v, _grid_faces(n_major, n_minor, True, True)
+
+
+def uv_sphere(n_lat: int = 32, n_lon: int = 64, radius: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Latitude-longitude sphere with one vertex at each pole."""
+    if n_lat < 2 or n_lon < 3:
+        raise InputError("uv_sphere needs n_lat >= 2 and n_lon >= 3")
+    theta = torch.arange(1, n_lat, dtype=torch.float64) * (math.pi / n_lat)
+    phi = torch.arange(n_lon, dtype=torch.float64) * (2 * math.pi / n_lon)
+    th, ph = torch.meshgrid(theta, phi, indexing="ij")
+    ring = torch.stack([torch.sin(th) * torch.cos(ph), torch.sin(th) * torch.sin(ph), torch.cos(th)], -1)
+    v = torch.cat([torch.tensor([[0.0, 0.0, 1.0]], dtype=torch.float64), ring.reshape(-1, 3),
+                   torch.tensor([[0.0, 0.0, -1.0]], dtype=torch.float64)]) * radius
+    body = _grid_faces(n_lat - 1, n_lon, False, True) + 1
+    j = torch.arange(n_lon)
+    top = torch.stack([torch.zeros_like(j), 1 + j, 1 + (j + 1) % n_lon], 1)
+    south = v.shape[0] - 1
+    last = 1 + (n_lat - 2) * n_lon
+    bottom = torch.stack([torch.full_like(j, south), last + (j + 1) % n_lon, last + j], 1)
+    return v, torch.cat([top, body, bottom])
+
+
+def grid(nx: int = 16, ny: int = 16, size: float = 1.0, height=None, jitter: float = 0.0,
+         seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Triangulated square ``[0, size]^2`` as a height field ``z = height(x, y)`` (flat if None).
+
+    ``jitter`` moves interior vertices randomly by up to that fraction of the spacing, giving an
+    irregular triangulation of the same domain (boundary kept straight).
+    """
+    if nx < 2 or ny < 2:
+        raise InputError("grid needs at least 2 samples in each direction")
+    x, y = torch.meshgrid(torch.linspace(0, size, nx, dtype=torch.float64),
+                          torch.linspace(0, size, ny, dtype=torch.float64), indexing="ij")
+    if jitter:
+        g = torch.Generator().manual_seed(seed)
+        interior = torch.zeros(nx, ny, dtype=torch.bool)
+        interior[1:-1, 1:-1] = True
+        h = size / (max(nx, ny) - 1)
+        dx = (torch.rand(nx, ny, generator=g, dtype=torch.float64) - 0.5) * 2 * jitter * h
+        dy = (torch.rand(nx, ny, generator=g, dtype=torch.float64) - 0.5) * 2 * jitter * h
+        x, y = x + dx * interior, y + dy * interior
+    z = torch.zeros_like(x) if height is None else height(x, y)
+    v = torch.stack([x, y, z], -1).reshape(-1, 3)
+    return v, _grid_faces(nx, ny, False, False)

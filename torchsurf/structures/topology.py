@@ -1,0 +1,248 @@
+"""Combinatorial topology of a packed triangle-mesh batch.
+
+Everything here depends on the faces only, is computed once with vectorised torch ops on the
+faces' device, and is cached by :class:`Topology`. Indices are *packed* (global over the batch):
+mesh ``b`` owns vertices ``vertex_ptr[b]:vertex_ptr[b+1]``, so every per-element array below is
+automatically grouped by mesh and every operator built from it is block-diagonal.
+
+Conventions:
+    * corner ``c`` of face ``f`` is ``faces[f, c]``; the edge *opposite* corner ``c`` joins
+      ``faces[f, c+1]`` and ``faces[f, c+2]`` (indices mod 3);
+    * ``edges`` are unique undirected ``(i, j)`` with ``i < j``, sorted lexicographically;
+    * half-edge slot ``2e`` is ``edges[e,0] -> edges[e,1]``, slot ``2e+1`` the reverse.
+"""
+
+from __future__ import annotations
+
+from functools import cached_property
+
+import numpy as np
+import torch
+
+NEXT = torch.tensor([1, 2, 0])
+PREV = torch.tensor([2, 0, 1])
+
+
+class Topology:
+    """Cached connectivity of ``faces`` (F, 3) over ``n_verts`` packed vertices.
+
+    Args:
+        faces: (F, 3) long, packed vertex indices.
+        n_verts: total number of vertices.
+        vertex_ptr: (B+1,) long, mesh offsets into the vertices (``[0, n_verts]`` for one mesh).
+    """
+
+    def __init__(self, faces: torch.Tensor, n_verts: int, vertex_ptr: torch.Tensor | None = None):
+        self.faces = faces
+        self.n_verts = int(n_verts)
+        self.device = faces.device
+        if vertex_ptr is None:
+            vertex_ptr = torch.tensor([0, self.n_verts], device=faces.device)
+        self.vertex_ptr = vertex_ptr
+        #: per-topology caches of the operator layer (sparsity patterns, scatter indices)
+        self.cache: dict = {}
+
+    # ---- edges ---------------------------------------------------------------------------
+    @cached_property
+    def _edge_unique(self):
+        f = self.faces
+        i = f[:, NEXT.to(f.device)]  # (F,3): origin of the edge opposite corner c
+        j = f[:, PREV.to(f.device)]
+        lo, hi = torch.minimum(i, j), torch.maximum(i, j)
+        key = (lo * self.n_verts + hi).reshape(-1)
+        uniq, inverse, counts = torch.unique(key, return_inverse=True, return_counts=True)
+        edges = torch.stack([uniq // self.n_verts, uniq % self.n_verts], dim=1)
+        return edges, inverse.reshape(-1, 3), counts
+
+    @cached_property
+    def edges(self) -> torch.Tensor:
+        """(E, 2) long: unique undirected edges, ``i < j``, sorted."""
+        return self._edge_unique[0]
+
+    @property
+    def n_edges(self) -> int:
+        return self.edges.shape[0]
+
+    @cached_property
+    def face_edges(self) -> torch.Tensor:
+        """(F, 3) long: index of the edge opposite each corner."""
+        return self._edge_unique[1]
+
+    @cached_property
+    def edge_face_count(self) -> torch.Tensor:
+        """(E,) long: number of faces incident to each edge (1 boundary, 2 interior)."""
+        return self._edge_unique[2]
+
+    @cached_property
+    def edge_faces(self) -> torch.Tensor:
+        """(E, 2) long: incident faces, lower face index first, ``-1`` where absent.
+
+        Only the first two incidences are kept; non-manifold edges are rejected by validation.
+        """
+        fe = self.face_edges.reshape(-1)
+        order = torch.argsort(fe, stable=True)
+        face_of = order // 3
+        start = torch.cumsum(self.edge_face_count, 0) - self.edge_face_count
+        out = torch.full((self.n_edges, 2), -1, dtype=torch.long, device=fe.device)
+        out[:, 0] = face_of[start]
+        two = self.edge_face_count >= 2
+        out[two, 1] = face_of[start[two] + 1]
+        return out
+
+    @cached_property
+    def is_boundary_edge(self) -> torch.Tensor:
+        """(E,) bool."""
+        return self.edge_face_count == 1
+
+    @cached_property
+    def is_boundary_vertex(self) -> torch.Tensor:
+        """(V,) bool: vertex on at least one boundary edge."""
+        out = torch.zeros(self.n_verts, dtype=torch.bool, device=self.device)
+        out[self.edges[self.is_boundary_edge].reshape(-1)] = True
+        return out
+
+    @cached_property
+    def halfedge_slot(self) -> torch.Tensor:
+        """(F, 3) long: half-edge slot (``2e`` or ``2e+1``) of ``faces[f,c] -> faces[f,c+1]``.
+
+        That half-edge is opposite corner ``c+2``; see the module conventions.
+        """
+        f = self.faces
+        prev = PREV.to(f.device)
+        e = self.face_edges[:, prev]  # edge opposite corner c+2 = (c, c+1)
+        origin = f
+        return 2 * e + (origin != self.edges[e, 0]).long()
+
+    # ---- vertices ------------------------------------------------------------------------
+    @cached_property
+    def valence(self) -> torch.Tensor:
+        """(V,) long: number of edges at each vertex."""
+        return torch.bincount(self.edges.reshape(-1), minlength=self.n_verts)
+
+    @cached_property
+    def is_referenced(self) -> torch.Tensor:
+        """(V,) bool: vertex used by at least one face."""
+        out = torch.zeros(self.n_verts, dtype=torch.bool, device=self.device)
+        out[self.faces.reshape(-1)] = True
+        return out
+
+    @cached_property
+    def components(self) -> torch.Tensor:
+        """(V,) long: connected-component label (global over the batch, ordered by mesh)."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        e = self.edges.cpu().numpy()
+        g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(self.n_verts,) * 2)
+        _, labels = connected_components(g, directed=False)
+        return torch.as_tensor(labels, dtype=torch.long, device=self.device)
+
+    @cached_property
+    def n_components(self) -> int:
+        return int(self.components.max()) + 1 if self.n_verts else 0
+
+    # ---- one-rings -----------------------------------------------------------------------
+    @cached_property
+    def _fans(self):
+        """Order the corners around each vertex by pointer doubling.
+
+        Corner ``(f,c)`` at vertex ``i`` spans the wedge ``j -> k`` (``j = faces[f,c+1]``,
+        ``k = faces[f,c+2]``); its successor is the corner at ``i`` whose wedge starts at ``k``.
+        Returns corner order, fan starts per vertex, and per-vertex fan diagnostics.
+        """
+        f = self.faces
+        dev = f.device
+        n, nc = self.n_verts, f.numel()
+        vi = f.reshape(-1)
+        vj = f[:, NEXT.to(dev)].reshape(-1)
+        vk = f[:, PREV.to(dev)].reshape(-1)
+        key_j = vi * n + vj
+        order = torch.argsort(key_j)
+        sorted_key = key_j[order]
+        key_k = vi * n + vk
+        pos = torch.searchsorted(sorted_key, key_k).clamp(max=max(nc - 1, 0))
+        has_succ = sorted_key[pos] == key_k
+        succ = torch.where(has_succ, order[pos], torch.full_like(pos, -1))
+        has_pred = torch.zeros(nc, dtype=torch.bool, device=dev)
+        has_pred[succ[has_succ]] = True
+        corners_at = torch.bincount(vi, minlength=n)
+        # Open fans start at corners without predecessor; closed fans are cut at their lowest
+        # corner, which becomes the start.
+        starts = ~has_pred
+        open_vertex = torch.zeros(n, dtype=torch.bool, device=dev)
+        open_vertex[vi[starts]] = True
+        first = torch.full((n,), nc, dtype=torch.long, device=dev)
+        first.scatter_reduce_(0, vi, torch.arange(nc, device=dev), reduce="amin")
+        cut = (~open_vertex[vi]) & (torch.arange(nc, device=dev) == first[vi])
+        starts = starts | cut
+        succ = torch.where(has_succ & ~starts[succ.clamp(min=0)], succ, torch.full_like(succ, -1))
+        # Distance to the fan's end by pointer doubling.
+        dist = (succ >= 0).long()
+        ptr = succ.clone()
+        for _ in range(max(int(corners_at.max()) if n else 0, 1).bit_length() + 1):
+            live = ptr >= 0
+            nxt = ptr.clamp(min=0)
+            dist = torch.where(live, dist + dist[nxt] * live, dist)
+            ptr = torch.where(live, ptr[nxt], ptr)
+        fans_at = torch.bincount(vi[starts], minlength=n)
+        return vi, vj, vk, starts, dist, fans_at, corners_at, open_vertex
+
+    @cached_property
+    def non_manifold_vertices(self) -> torch.Tensor:
+        """(k,) long: vertices whose faces form more than one fan (bow-ties, touching cones)."""
+        vi, vj, vk, starts, dist, fans_at, corners_at, _ = self._fans
+        # In a single fan the start corner reaches every other corner of the vertex.
+        reach = torch.zeros(self.n_verts, dtype=torch.long, device=self.device)
+        reach.scatter_reduce_(0, vi[starts], dist[starts] + 1, reduce="amax")
+        bad = (fans_at > 1) | (reach != corners_at)
+        return torch.nonzero(bad & (corners_at > 0)).reshape(-1)
+
+    @cached_property
+    def one_rings(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Vertex one-rings in cyclic (counter-clockwise) order, as CSR.
+
+        Returns:
+            ptr: (V+1,) long; ring of ``i`` is ``idx[ptr[i]:ptr[i+1]]``.
+            idx: (sum of ring sizes,) long neighbour indices. Interior rings are closed (last
+            neighbour adjacent to the first); boundary rings run from one boundary neighbour
+            to the other. Valid for manifold vertices only.
+        """
+        vi, vj, vk, starts, dist, fans_at, corners_at, open_vertex = self._fans
+        n = self.n_verts
+        size = corners_at + open_vertex.long()
+        ptr = torch.zeros(n + 1, dtype=torch.long, device=self.device)
+        ptr[1:] = torch.cumsum(size, 0)
+        # position of a corner in its fan = corners_at - 1 - distance to the end
+        position = corners_at[vi] - 1 - dist
+        idx = torch.empty(int(ptr[-1]), dtype=torch.long, device=self.device)
+        idx[ptr[vi] + position] = vj
+        last = dist == 0
+        last = last & open_vertex[vi]
+        idx[ptr[vi[last]] + corners_at[vi[last]]] = vk[last]
+        return ptr, idx
+
+    # ---- boundary loops ------------------------------------------------------------------
+    @cached_property
+    def boundary_loops(self) -> list[torch.Tensor]:
+        """Boundary loops as ordered vertex-index tensors, each following the face orientation
+        (the mesh lies to the left when walking the loop on an outward-oriented surface).
+
+        Loops are listed by mesh, then by their smallest vertex. Valid for manifold meshes.
+        """
+        f = self.faces
+        slot = self.halfedge_slot.reshape(-1)
+        boundary = self.is_boundary_edge[slot // 2]
+        origin = f.reshape(-1)[boundary].cpu().numpy()
+        target = f[:, NEXT.to(f.device)].reshape(-1)[boundary].cpu().numpy()
+        nxt = dict(zip(origin.tolist(), target.tolist()))
+        loops, seen = [], set()
+        for start in sorted(nxt):
+            if start in seen:
+                continue
+            loop, v = [], start
+            while v not in seen and v in nxt:
+                seen.add(v)
+                loop.append(v)
+                v = nxt[v]
+            loops.append(torch.tensor(loop, dtype=torch.long, device=self.device))
+        return loops

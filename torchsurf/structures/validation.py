@@ -1,0 +1,162 @@
+"""Mesh validation: structural checks that raise at once, and a per-mesh report of defects.
+
+Structural defects (wrong shapes, no faces, indices out of range, non-finite coordinates) make
+the mesh unusable and raise :class:`~torchsurf.errors.MeshError` immediately. Geometric and
+topological defects are collected in a :class:`ValidationReport` per mesh; errors among them are
+raised by :meth:`ValidationReport.raise_if_invalid` unless the caller allows them by name.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+
+from ..errors import MeshError, format_indices
+from .topology import Topology
+
+#: Problem names reported as errors (``allow=`` takes these names).
+ERRORS = ("degenerate_faces", "non_manifold_edges", "non_manifold_vertices", "inconsistent_orientation")
+#: Problem names reported as warnings (never raised).
+WARNINGS = ("unreferenced_vertices",)
+#: A face is degenerate when its area is below this fraction of the squared mean edge length.
+DEGENERATE_AREA_RTOL = 1e-12
+
+
+@dataclass
+class Problem:
+    name: str
+    message: str
+    indices: list[int] = field(default_factory=list)
+
+    @property
+    def is_error(self) -> bool:
+        return self.name in ERRORS
+
+
+@dataclass
+class ValidationReport:
+    """Defects of one mesh; indices are local to the mesh."""
+
+    problems: list[Problem] = field(default_factory=list)
+
+    @property
+    def errors(self) -> list[Problem]:
+        return [p for p in self.problems if p.is_error]
+
+    @property
+    def warnings(self) -> list[Problem]:
+        return [p for p in self.problems if not p.is_error]
+
+    @property
+    def ok(self) -> bool:
+        return not self.errors
+
+    def raise_if_invalid(self, mesh_index: int | None = None, allow: tuple[str, ...] = ()) -> None:
+        for p in self.errors:
+            if p.name not in allow:
+                raise MeshError(p.name, p.message, p.indices, mesh_index)
+
+    def to_dict(self) -> dict:
+        return {p.name: {"message": p.message, "count": len(p.indices), "indices": p.indices[:100]}
+                for p in self.problems}
+
+
+def check_arrays(verts: torch.Tensor, faces: torch.Tensor, mesh_index: int | None = None) -> None:
+    """Raise :class:`MeshError` if ``verts`` (V, 3) / ``faces`` (F, 3) cannot form a mesh."""
+    if verts.ndim != 2 or verts.shape[1] != 3:
+        raise MeshError("bad_vertices", f"vertices must have shape (V, 3), got {tuple(verts.shape)}",
+                        mesh_index=mesh_index)
+    if faces.ndim != 2 or faces.shape[0] == 0:
+        raise MeshError("no_faces", "mesh has no faces", mesh_index=mesh_index)
+    if faces.shape[1] != 3:
+        raise MeshError("non_triangular_faces",
+                        f"faces must be triangles (F, 3), got {faces.shape[1]} vertices per face",
+                        mesh_index=mesh_index)
+    if faces.dtype.is_floating_point or faces.dtype == torch.bool:
+        raise MeshError("bad_faces", f"face indices must be integers, got {faces.dtype}",
+                        mesh_index=mesh_index)
+    bad = torch.nonzero(((faces < 0) | (faces >= verts.shape[0])).any(1)).reshape(-1)
+    if bad.numel():
+        raise MeshError("index_out_of_range",
+                        f"{bad.numel()} faces index vertices outside [0, {verts.shape[0]}): faces "
+                        f"{format_indices(bad.tolist())}", bad.tolist(), mesh_index)
+    bad = torch.nonzero(~torch.isfinite(verts).all(1)).reshape(-1)
+    if bad.numel():
+        raise MeshError("non_finite_vertices",
+                        f"{bad.numel()} vertices have NaN or infinite coordinates: vertices "
+                        f"{format_indices(bad.tolist())}", bad.tolist(), mesh_index)
+    same = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
+    bad = torch.nonzero(same).reshape(-1)
+    if bad.numel():
+        raise MeshError("repeated_face_vertices",
+                        f"{bad.numel()} faces repeat a vertex: faces {format_indices(bad.tolist())}",
+                        bad.tolist(), mesh_index)
+
+
+def validate(verts: torch.Tensor, topo: Topology, vertex_ptr: torch.Tensor,
+             face_ptr: torch.Tensor) -> list[ValidationReport]:
+    """Report defects of every mesh of a packed batch (arrays already passed :func:`check_arrays`).
+
+    Args:
+        verts: (sum V, 3) packed vertices.
+        topo: topology of the packed faces.
+        vertex_ptr, face_ptr: (B+1,) mesh offsets.
+    Returns:
+        one :class:`ValidationReport` per mesh, indices local to that mesh.
+    """
+    faces = topo.faces
+    n_meshes = vertex_ptr.numel() - 1
+    found: dict[str, tuple[torch.Tensor, torch.Tensor, str]] = {}  # name -> (global idx, ptr, noun)
+
+    f = verts[faces].detach()
+    area2 = torch.linalg.cross(f[:, 1] - f[:, 0], f[:, 2] - f[:, 0]).norm(dim=1)
+    e = topo.edges
+    edge_len = (verts[e[:, 0]] - verts[e[:, 1]]).detach().norm(dim=1)
+    edge_mesh = torch.searchsorted(vertex_ptr, e[:, 0].contiguous(), right=True) - 1
+    mean_len = torch.zeros(n_meshes, dtype=verts.dtype, device=verts.device).index_add_(0, edge_mesh, edge_len)
+    mean_len = mean_len / torch.bincount(edge_mesh, minlength=n_meshes).clamp(min=1)
+    face_mesh = torch.searchsorted(face_ptr, torch.arange(faces.shape[0], device=faces.device), right=True) - 1
+    thresh = 2 * DEGENERATE_AREA_RTOL * mean_len[face_mesh] ** 2
+    found["degenerate_faces"] = (torch.nonzero(area2 <= thresh).reshape(-1), face_ptr, "zero-area faces")
+
+    found["non_manifold_edges"] = (torch.nonzero(topo.edge_face_count > 2).reshape(-1), None,
+                                   "non-manifold edges (more than two faces)")
+    found["non_manifold_vertices"] = (topo.non_manifold_vertices, vertex_ptr,
+                                      "non-manifold vertices (more than one fan of faces)")
+
+    n = topo.n_verts
+    directed = (faces * n + faces[:, [1, 2, 0]]).reshape(-1)
+    uniq, counts = torch.unique(directed, return_counts=True)
+    dup = uniq[counts > 1]
+    dup_lo = torch.minimum(dup // n, dup % n)
+    dup_hi = torch.maximum(dup // n, dup % n)
+    edge_idx = torch.searchsorted(e[:, 0] * n + e[:, 1], dup_lo * n + dup_hi)
+    edge_idx = edge_idx[topo.edge_face_count[edge_idx] == 2]
+    found["inconsistent_orientation"] = (edge_idx, None,
+                                         "edges whose two faces run the same direction (inconsistent orientation)")
+    found["unreferenced_vertices"] = (torch.nonzero(~topo.is_referenced).reshape(-1), vertex_ptr,
+                                      "vertices used by no face")
+
+    reports = [ValidationReport() for _ in range(n_meshes)]
+    for name, (idx, ptr, noun) in found.items():
+        if idx.numel() == 0:
+            continue
+        if ptr is None:  # edges: local index = position among the mesh's edges
+            mesh = edge_mesh[idx]
+            edge_ptr = torch.searchsorted(edge_mesh, torch.arange(n_meshes + 1, device=idx.device))
+            local = idx - edge_ptr[mesh]
+            what = "edges"
+        else:
+            mesh = torch.searchsorted(ptr, idx, right=True) - 1
+            local = idx - ptr[mesh]
+            what = "faces" if ptr is face_ptr else "vertices"
+        for b in torch.unique(mesh).tolist():
+            loc = local[mesh == b].tolist()
+            msg = f"{len(loc)} {noun}: {what} {format_indices(loc)}"
+            if name == "unreferenced_vertices":
+                msg += " (drop them with Meshes.drop_unreferenced())"
+            elif name in ERRORS:
+                msg += f" (pass allow=('{name}',) to accept)"
+            reports[b].problems.append(Problem(name, msg, loc))
+    return reports
