@@ -90,6 +90,13 @@ class Topology:
         return out
 
     @cached_property
+    def face_adjacency(self) -> torch.Tensor:
+        """(F, 3) long: face across the edge opposite each corner, ``-1`` on the boundary."""
+        ef = self.edge_faces[self.face_edges]  # (F, 3, 2)
+        me = torch.arange(self.faces.shape[0], device=self.device)[:, None]
+        return torch.where(ef[..., 0] == me, ef[..., 1], ef[..., 0])
+
+    @cached_property
     def is_boundary_edge(self) -> torch.Tensor:
         """(E,) bool."""
         return self.edge_face_count == 1
@@ -148,7 +155,8 @@ class Topology:
 
         Corner ``(f,c)`` at vertex ``i`` spans the wedge ``j -> k`` (``j = faces[f,c+1]``,
         ``k = faces[f,c+2]``); its successor is the corner at ``i`` whose wedge starts at ``k``.
-        Returns corner order, fan starts per vertex, and per-vertex fan diagnostics.
+        Returns per corner its vertex, wedge ends and distance to the fan's end, and per vertex
+        the corner count and whether its fan is open.
         """
         f = self.faces
         dev = f.device
@@ -184,18 +192,34 @@ class Topology:
             nxt = ptr.clamp(min=0)
             dist = torch.where(live, dist + dist[nxt] * live, dist)
             ptr = torch.where(live, ptr[nxt], ptr)
-        fans_at = torch.bincount(vi[starts], minlength=n)
-        return vi, vj, vk, starts, dist, fans_at, corners_at, open_vertex
+        return vi, vj, vk, dist, corners_at, open_vertex
 
     @cached_property
     def non_manifold_vertices(self) -> torch.Tensor:
-        """(k,) long: vertices whose faces form more than one fan (bow-ties, touching cones)."""
-        vi, vj, vk, starts, dist, fans_at, corners_at, _ = self._fans
-        # In a single fan the start corner reaches every other corner of the vertex.
-        reach = torch.zeros(self.n_verts, dtype=torch.long, device=self.device)
-        reach.scatter_reduce_(0, vi[starts], dist[starts] + 1, reduce="amax")
-        bad = (fans_at > 1) | (reach != corners_at)
-        return torch.nonzero(bad & (corners_at > 0)).reshape(-1)
+        """(k,) long: vertices whose faces form more than one fan (bow-ties, touching cones).
+
+        Orientation-free: corners at a vertex are linked across every shared interior edge and
+        the linked groups are counted by min-label propagation.
+        """
+        f, ef, e = self.faces, self.edge_faces, self.edges
+        inner = ef[:, 1] >= 0
+        fa, fb, ends = ef[inner, 0], ef[inner, 1], e[inner]
+        links = []
+        for end in (ends[:, 0], ends[:, 1]):
+            ca = 3 * fa + (f[fa] == end[:, None]).long().argmax(1)
+            cb = 3 * fb + (f[fb] == end[:, None]).long().argmax(1)
+            links.append(torch.stack([ca, cb]))
+        src, dst = torch.cat(links, 1)
+        src, dst = torch.cat([src, dst]), torch.cat([dst, src])
+        label = torch.arange(f.numel(), device=self.device)
+        while True:
+            new = label.scatter_reduce(0, dst, label[src], reduce="amin")
+            if torch.equal(new, label):
+                break
+            label = new
+        roots = label == torch.arange(f.numel(), device=self.device)
+        fans = torch.bincount(f.reshape(-1)[roots], minlength=self.n_verts)
+        return torch.nonzero(fans > 1).reshape(-1)
 
     @cached_property
     def one_rings(self) -> tuple[torch.Tensor, torch.Tensor]:
@@ -207,7 +231,7 @@ class Topology:
             neighbour adjacent to the first); boundary rings run from one boundary neighbour
             to the other. Valid for manifold vertices only.
         """
-        vi, vj, vk, starts, dist, fans_at, corners_at, open_vertex = self._fans
+        vi, vj, vk, dist, corners_at, open_vertex = self._fans
         n = self.n_verts
         size = corners_at + open_vertex.long()
         ptr = torch.zeros(n + 1, dtype=torch.long, device=self.device)

@@ -157,6 +157,6 @@ def validate(verts: torch.Tensor, topo: Topology, vertex_ptr: torch.Tensor,
             if name == "unreferenced_vertices":
                 msg += " (drop them with Meshes.drop_unreferenced())"
             elif name in ERRORS:
-                msg += f" (pass allow=('{name}',) to accept)"
+                msg += f" (allow '{name}' to accept)"
             reports[b].problems.append(Problem(name, msg, loc))
     return reports

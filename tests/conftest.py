@@ -1,0 +1,27 @@
+import os
+from pathlib import Path
+
+import pytest
+import torch
+
+torch.set_default_dtype(torch.float64)
+
+DATA = Path(os.environ.get("TORCHSURF_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+MESH_DIR = DATA / "meshes"
+SHARED_MESHES = sorted(MESH_DIR.glob("*")) if MESH_DIR.is_dir() else []
+
+
+def shared_mesh_params():
+    """One pytest param per shared mesh, or a single skipped param when the data is absent."""
+    if not SHARED_MESHES:
+        return [pytest.param(None, marks=pytest.mark.skip(reason=f"no shared meshes under {MESH_DIR}"))]
+    return [pytest.param(p, id=p.name, marks=pytest.mark.data) for p in SHARED_MESHES]
+
+
+def two_tetrahedra_sharing_vertex():
+    """A bow-tie of two closed tetrahedra glued at vertex 0 (non-manifold vertex)."""
+    v = torch.tensor([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1],
+                      [-1, 0, 0], [0, -1, 0], [0, 0, -1]], dtype=torch.float64)
+    tet = torch.tensor([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    other = torch.tensor([[0, 5, 4], [0, 4, 6], [0, 6, 5], [4, 5, 6]])
+    return v, torch.cat([tet, other])
