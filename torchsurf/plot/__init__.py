@@ -1,0 +1,7 @@
+"""Plot helpers of torchsurf (matplotlib Agg canvases only: no window ever opens, pyplot's
+global state is left alone). Every figure is written atomically to a PNG."""
+
+from .convergence import plot_convergence
+from .render import render_mesh
+
+__all__ = ["plot_convergence", "render_mesh"]
