@@ -52,14 +52,16 @@ def corner_angles(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     return torch.atan2(_safe_norm(torch.linalg.cross(a, b, dim=-1)), (a * b).sum(-1))
 
 
-def corner_cotangents(verts: torch.Tensor, faces: torch.Tensor, eps: float = 0.0) -> torch.Tensor:
+def corner_cotangents(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     """(F, 3) cotangent of the angle at each corner, ``a . b / |a x b|``.
 
-    ``eps`` bounds ``|a x b|`` from below (absolute); degenerate faces otherwise give inf.
+    Zero-area faces (``|a x b| = 0``) get zero cotangents: their stiffness contribution is
+    dropped instead of turning the operator into inf/NaN (libigl returns inf/NaN there).
     """
     a, b = face_corners(verts, faces)
     cross = _safe_norm(torch.linalg.cross(a, b, dim=-1))
-    return (a * b).sum(-1) / cross.clamp(min=eps) if eps > 0 else (a * b).sum(-1) / cross
+    ok = cross > 0
+    return torch.where(ok, (a * b).sum(-1) / torch.where(ok, cross, torch.ones_like(cross)), torch.zeros_like(cross))
 
 
 def edge_lengths(verts: torch.Tensor, edges: torch.Tensor) -> torch.Tensor:

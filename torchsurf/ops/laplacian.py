@@ -39,7 +39,9 @@ def mean_value_halfedge_weights(meshes: Meshes) -> torch.Tensor:
     topo = meshes.topology
     a, b = face_corners(meshes.verts_packed(), topo.faces)
     la, lb = _safe_norm(a), _safe_norm(b)
-    half_tan = _safe_norm(torch.linalg.cross(a, b, dim=-1)) / (la * lb + (a * b).sum(-1))
+    den = la * lb + (a * b).sum(-1)  # zero only for a straight (degenerate) corner: weight dropped
+    ok = den > 0
+    half_tan = torch.where(ok, _safe_norm(torch.linalg.cross(a, b, dim=-1)) / torch.where(ok, den, 1.0), 0.0)
     slot_ij = topo.halfedge_slot  # corner c -> c+1 is edge a
     slot_ik = topo.halfedge_slot[:, PREV.to(a.device)] ^ 1  # reverse of (c+2 -> c) is edge b
     w = a.new_zeros(2 * topo.n_edges)
@@ -72,7 +74,7 @@ def halfedge_weights(meshes: Meshes, weights: str = "cotan", sigma: torch.Tensor
         return (1 / length).repeat_interleave(2)
     eb = meshes.edge_batch
     if sigma is None:
-        total = length.new_zeros(len(meshes)).index_add(0, eb, length.detach())
+        total = length.new_zeros(len(meshes)).index_add(0, eb, length)
         sigma = total / torch.bincount(eb, minlength=len(meshes)).clamp(min=1)
     sigma = torch.as_tensor(sigma, dtype=v.dtype, device=v.device).reshape(-1)
     if sigma.numel() not in (1, len(meshes)) or not bool((sigma > 0).all()):
@@ -95,7 +97,8 @@ def laplacian(meshes: Meshes, weights: str = "cotan", normalize: str = "none", *
     area      ``M^{-1} (D̄ - W̄)``           thesis (1.23) with ``"cotan"``; ``= -Delta_h``
     ========  ==========================  =============================================
 
-    Rows sum to zero in every normalisation; vertices without edges get an all-zero row.
+    Rows sum to zero except for ``"sym"``, whose kernel is ``D̄^{1/2} 1``; vertices without
+    edges get an all-zero row.
     Values are differentiable in the vertex positions; the sparsity pattern is cached on the
     topology, so repeated calls only recompute values.
     """

@@ -8,7 +8,7 @@ from ..errors import InputError
 from ..structures.meshes import Meshes
 from ..structures.topology import NEXT, PREV
 from .assembly import diagonal
-from .geometry import face_areas, face_corners
+from .geometry import corner_cotangents, face_areas, face_corners
 
 KINDS = ("voronoi", "barycentric", "circumcentric")
 
@@ -32,8 +32,7 @@ def vertex_areas(meshes: Meshes, kind: str = "voronoi") -> torch.Tensor:
     else:
         a, b = face_corners(v, f)
         dot = (a * b).sum(-1)
-        cross2 = 2 * area[:, None]  # |a x b| is the same at every corner
-        cot = dot / cross2
+        cot = corner_cotangents(v, f)
         la2, lb2 = (a * a).sum(-1), (b * b).sum(-1)
         # corner c: edge a = (c, c+1) is opposite corner c+2, edge b = (c, c+2) opposite c+1
         per_corner = (la2 * cot[:, PREV.to(f.device)] + lb2 * cot[:, NEXT.to(f.device)]) / 8

@@ -1,0 +1,256 @@
+import math
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import torch
+
+from conftest import shared_mesh_params
+from torchsurf.errors import InputError
+from torchsurf.ops import (cotan_edge_weights, cotmatrix, dihedral_angles, divergence_operator, face_areas,
+                           face_gradient, face_massmatrix, face_normals, gradient_operator, halfedge_weights,
+                           laplacian, massmatrix, normal_jump_operator, vertex_areas, vertex_normals)
+from torchsurf.ops.laplacian import NORMALIZE, WEIGHTS
+from torchsurf.structures import Meshes, grid, icosphere, read_mesh, torus
+
+
+def to_scipy(a):
+    i = a.indices().numpy()
+    return sp.coo_matrix((a.values().detach().numpy(), (i[0], i[1])), shape=a.shape).tocsr()
+
+
+def bumpy():
+    return Meshes(*grid(7, 6, jitter=0.3, height=lambda x, y: 0.2 * torch.sin(3 * x) * torch.cos(2 * y)))
+
+
+# ---- libigl reference ---------------------------------------------------------------------
+@pytest.mark.parametrize("path", shared_mesh_params())
+def test_cotmatrix_and_mass_equal_libigl_on_shared_meshes(path):
+    igl = pytest.importorskip("igl")
+    v, f = read_mesh(path, triangulate=True)
+    m = Meshes(v, f, validate=False)
+    c = to_scipy(cotmatrix(m))
+    assert np.isfinite(c.data).all()
+    # libigl gives inf/NaN on zero-area faces, where torchsurf drops the face's contribution:
+    # compare every row and column that touches no degenerate face.
+    bad = m.reports[0].to_dict().get("degenerate_faces", {"indices": []})["indices"]
+    keep = np.setdiff1d(np.arange(len(v)), f[bad].ravel())
+    ref = igl.cotmatrix(v, f)[keep][:, keep]
+    c = c[keep][:, keep]
+    scale = max(1.0, abs(ref).max())
+    assert abs(c + ref).max() <= 1e-10 * scale  # documented sign: C = -igl.cotmatrix
+    for kind, igl_kind in (("voronoi", igl.MASSMATRIX_TYPE_VORONOI), ("barycentric", igl.MASSMATRIX_TYPE_BARYCENTRIC)):
+        ours = vertex_areas(m, kind).numpy()
+        theirs = igl.massmatrix(v, f, igl_kind).diagonal()
+        assert np.isfinite(ours).all()
+        assert np.abs(ours - theirs)[keep].max() <= 1e-10 * max(1.0, theirs.max())
+        mm = massmatrix(m, kind)
+        assert torch.equal(mm.indices()[0], mm.indices()[1]) and torch.equal(mm.values(), torch.as_tensor(ours))
+
+
+@pytest.mark.parametrize("make", [lambda: icosphere(2), lambda: torus(20, 9), lambda: grid(6, 6, jitter=0.4)])
+def test_cotmatrix_equals_libigl_synthetic(make):
+    igl = pytest.importorskip("igl")
+    v, f = make()
+    m = Meshes(v, f)
+    assert abs(to_scipy(cotmatrix(m)) + igl.cotmatrix(v.numpy(), f.numpy())).max() < 1e-12
+    mass = igl.massmatrix(v.numpy(), f.numpy(), igl.MASSMATRIX_TYPE_VORONOI).diagonal()
+    assert np.allclose(vertex_areas(m).numpy(), mass, rtol=0, atol=1e-14)
+
+
+# ---- algebraic facts ----------------------------------------------------------------------
+@pytest.mark.parametrize("weights", WEIGHTS)
+@pytest.mark.parametrize("normalize", NORMALIZE)
+def test_rows_sum_to_zero(weights, normalize):
+    for m in (bumpy(), Meshes(*torus(10, 6))):
+        lap = laplacian(m, weights, normalize)
+        assert lap.is_coalesced()
+        # the kernel is the constants, or D^(1/2) 1 for the symmetric normalisation
+        null = halfedge_weights(m, weights).new_zeros(lap.shape[0]).index_add(
+            0, m.topology.edges.reshape(-1), halfedge_weights(m, weights)).sqrt() if normalize == "sym" \
+            else torch.ones(lap.shape[0])
+        assert torch.sparse.mm(lap, null[:, None]).abs().max() < 1e-12
+
+
+def test_linear_field_in_kernel_on_planar_mesh():
+    m = Meshes(*grid(9, 8, jitter=0.35, seed=3))
+    v = m.verts_packed()
+    field = torch.stack([v[:, 0], v[:, 1], 2 * v[:, 0] - 3 * v[:, 1] + 1], 1)
+    interior = ~m.topology.is_boundary_vertex
+    for weights, normalize in (("cotan", "none"), ("cotan", "row"), ("cotan", "area"), ("mean_value", "row")):
+        out = torch.sparse.mm(laplacian(m, weights, normalize), field)[interior]
+        assert out.abs().max() < 1e-12, (weights, normalize)
+    uniform = torch.sparse.mm(laplacian(m, "uniform", "row"), field)[interior]
+    assert uniform.abs().max() > 1e-3  # the umbrella operator sees the irregular triangulation
+
+
+def test_symmetry_by_normalisation():
+    m = bumpy()
+    for weights, normalize, symmetric in (("cotan", "none", True), ("cotan", "sym", True), ("kernel", "none", True),
+                                          ("cotan", "row", False), ("mean_value", "none", False)):
+        a = laplacian(m, weights, normalize).to_dense()
+        assert torch.allclose(a, a.T, atol=1e-13) == symmetric, (weights, normalize)
+
+
+def test_stiffness_psd_with_rank_n_minus_components():
+    a, b = icosphere(1), torus(8, 5)
+    m = Meshes([a[0], b[0]], [a[1], b[1]])
+    ev = torch.linalg.eigvalsh(cotmatrix(m).to_dense())
+    assert ev.min() > -1e-12
+    assert int((ev.abs() < 1e-10).sum()) == 2  # one zero eigenvalue per component
+
+
+def test_gradient_divergence_identities():
+    m = bumpy()
+    g = gradient_operator(m).to_dense()
+    mt = face_massmatrix(m, vector=True).to_dense()
+    c = cotmatrix(m).to_dense()
+    assert torch.allclose(g.T @ mt @ g, c, atol=1e-12)
+    assert torch.allclose(-divergence_operator(m).to_dense() @ g, c, atol=1e-12)
+    # gradient of a linear function is its (tangential) constant gradient
+    flat = Meshes(*grid(5, 5, jitter=0.3))
+    x = flat.verts_packed()
+    f = 2 * x[:, 0] - x[:, 1]
+    grad = face_gradient(flat, f)
+    assert torch.allclose(grad, torch.tensor([2.0, -1.0, 0.0]).expand_as(grad), atol=1e-12)
+    assert torch.allclose(gradient_operator(flat).to_dense() @ f, grad.reshape(-1), atol=1e-12)
+    assert torch.allclose(face_gradient(flat, torch.stack([f, f], 1))[..., 1], grad)
+
+
+def test_area_laplacian_is_mass_scaled_stiffness():
+    m = bumpy()
+    a = laplacian(m, "cotan", "area").to_dense()
+    assert torch.allclose(a, cotmatrix(m).to_dense() / vertex_areas(m)[:, None], atol=1e-12)
+
+
+def test_raw_weight_values():
+    v = torch.tensor([[0.0, 0, 0], [2, 0, 0], [0, 1, 0]])
+    m = Meshes(v, torch.tensor([[0, 1, 2]]))
+    e = m.topology.edges  # (0,1) (0,2) (1,2)
+    length = (v[e[:, 0]] - v[e[:, 1]]).norm(dim=1)
+    assert torch.allclose(halfedge_weights(m, "scale_umbrella")[::2], 1 / length)
+    assert torch.allclose(halfedge_weights(m, "kernel", sigma=0.5)[::2], torch.exp(-(length / 0.5) ** 2))
+    # cot at vertex 2 is 1/2 (legs 1, 2), at vertex 1 it is 2, at the right angle 0
+    cot = cotan_edge_weights(m)
+    assert torch.allclose(cot, torch.tensor([0.25, 1.0, 0.0]), atol=1e-15)
+    mv = halfedge_weights(m, "mean_value")
+    # at vertex 0 (angle 90°): tan(45°) / l for each of its edges
+    assert torch.allclose(mv[0], torch.tensor(1 / 2.0)) and torch.allclose(mv[2], torch.tensor(1.0))
+    with pytest.raises(InputError, match="weights"):
+        laplacian(m, "cotangent")
+    with pytest.raises(InputError, match="normalize"):
+        laplacian(m, "cotan", "rows")
+    with pytest.raises(InputError, match="sigma"):
+        laplacian(m, "kernel", sigma=-1.0)
+
+
+def test_kernel_default_sigma_per_mesh():
+    a = icosphere(1)
+    big = Meshes([a[0], 10 * a[0]], [a[1], a[1]])
+    w = halfedge_weights(big, "kernel")
+    half = w.numel() // 2
+    assert torch.allclose(w[:half], w[half:])  # scale-free with each mesh's own sigma
+
+
+def test_normal_jump_operator():
+    m = bumpy()
+    d = normal_jump_operator(m)
+    n = face_normals(m.verts_packed(), m.faces_packed())
+    t = torch.sparse.mm(d, n)
+    ef = m.topology.edge_faces
+    inner = ef[:, 1] >= 0
+    length = (m.verts_packed()[m.topology.edges[:, 0]] - m.verts_packed()[m.topology.edges[:, 1]]).norm(dim=1)
+    expect = length[inner, None] * (n[ef[inner, 0]] - n[ef[inner, 1]])
+    assert torch.allclose(t[inner], expect, atol=1e-14)
+    assert (t[~inner] == 0).all() and (~inner).any()
+
+
+def test_dihedral_angles_of_a_fold():
+    v, f = grid(5, 5)
+    v = v.clone()
+    theta = 0.7
+    right = v[:, 0] > 0.5 + 1e-9
+    x = v[right, 0] - 0.5
+    v[right, 0] = 0.5 + x * math.cos(theta)
+    v[right, 2] = x * math.sin(theta)
+    m = Meshes(v, f)
+    ang = dihedral_angles(m.verts_packed(), m.topology)
+    e = m.topology.edges
+    crease = (v[e[:, 0], 0] - 0.5).abs().lt(1e-9) & (v[e[:, 1], 0] - 0.5).abs().lt(1e-9)
+    inner = m.topology.edge_faces[:, 1] >= 0
+    assert torch.allclose(ang[crease & inner], torch.full_like(ang[crease & inner], theta), atol=1e-12)
+    assert ang[~crease & inner].abs().max() < 1e-7
+    assert torch.isnan(ang[~inner]).all()
+
+
+@pytest.mark.parametrize("weighting", ["area", "uniform", "angle"])
+def test_vertex_normals_on_sphere(weighting):
+    v, f = icosphere(4, radius=2.0)
+    n = vertex_normals(v, f, weighting)
+    assert torch.allclose(n.norm(dim=1), torch.ones(v.shape[0]))
+    assert ((n * v / 2).sum(1) > 1 - 1e-3).all()
+
+
+def test_vertex_areas_sum_to_total_area():
+    m = bumpy()
+    total = face_areas(m.verts_packed(), m.faces_packed()).sum()
+    for kind in ("voronoi", "barycentric", "circumcentric"):
+        assert torch.allclose(vertex_areas(m, kind).sum(), total)
+    with pytest.raises(InputError):
+        vertex_areas(m, "lumped")
+
+
+# ---- batching -----------------------------------------------------------------------------
+def test_batched_operators_equal_per_mesh():
+    parts = [icosphere(1), torus(9, 5), grid(5, 4, jitter=0.3)]
+    batch = Meshes([p[0] for p in parts], [p[1] for p in parts])
+    ops = [lambda m: laplacian(m, "cotan", "none"), lambda m: laplacian(m, "mean_value", "row"),
+           lambda m: laplacian(m, "kernel", "none"), lambda m: laplacian(m, "cotan", "area"),
+           massmatrix, gradient_operator, normal_jump_operator]
+    for op in ops:
+        whole = op(batch).to_dense()
+        r = c = 0
+        for p in parts:
+            single = op(Meshes(*p)).to_dense()
+            block = whole[r:r + single.shape[0], c:c + single.shape[1]]
+            assert torch.allclose(block, single, atol=1e-14, rtol=0)
+            r, c = r + single.shape[0], c + single.shape[1]
+        assert (r, c) == tuple(whole.shape)
+        assert torch.count_nonzero(whole).item() == sum(torch.count_nonzero(op(Meshes(*p)).to_dense()).item()
+                                                        for p in parts)
+
+
+def test_pattern_cached_on_topology():
+    m = bumpy()
+    a = laplacian(m)
+    b = laplacian(m.with_verts(m.verts_packed() * 1.5))
+    assert a.indices().data_ptr() == b.indices().data_ptr()  # same cached pattern, new values
+    assert torch.allclose(a.values(), b.values())  # cotan weights are scale invariant
+
+
+# ---- gradients ----------------------------------------------------------------------------
+def _small():
+    v, f = icosphere(1)
+    g = torch.Generator().manual_seed(0)
+    return Meshes(v + 0.05 * torch.randn(v.shape, generator=g), f)
+
+
+@pytest.mark.parametrize("fn", [
+    lambda m: face_normals(m.verts_packed(), m.faces_packed()),
+    lambda m: face_areas(m.verts_packed(), m.faces_packed()),
+    lambda m: vertex_normals(m.verts_packed(), m.faces_packed(), "angle"),
+    cotan_edge_weights,
+    lambda m: laplacian(m, "cotan", "none").values(),
+    lambda m: laplacian(m, "mean_value", "row").values(),
+    lambda m: laplacian(m, "cotan", "area").values(),
+    lambda m: laplacian(m, "kernel", "sym").values(),
+    lambda m: vertex_areas(m, "voronoi"),
+    lambda m: gradient_operator(m).values(),
+    lambda m: divergence_operator(m).values(),
+    lambda m: normal_jump_operator(m).values(),
+    lambda m: dihedral_angles(m.verts_packed(), m.topology),
+], ids=["normals", "areas", "vnormals", "cot", "L", "Lmv", "Larea", "Lkernel", "mass", "G", "Div", "D", "dihedral"])
+def test_gradcheck(fn):
+    m = _small()
+    v = m.verts_packed().clone().requires_grad_()
+    assert torch.autograd.gradcheck(lambda x: fn(m.with_verts(x)), (v,), eps=1e-6, atol=1e-6)
