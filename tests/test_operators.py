@@ -254,3 +254,12 @@ def test_gradcheck(fn):
     m = _small()
     v = m.verts_packed().clone().requires_grad_()
     assert torch.autograd.gradcheck(lambda x: fn(m.with_verts(x)), (v,), eps=1e-6, atol=1e-6)
+
+
+def test_stiffness_and_mass_one_pass_equals_separate():
+    from torchsurf.ops import stiffness_and_mass
+
+    m = bumpy()
+    c, a = stiffness_and_mass(m, "voronoi")
+    assert torch.equal(c.values(), cotmatrix(m).values()) and torch.equal(c.indices(), cotmatrix(m).indices())
+    assert torch.equal(a, vertex_areas(m, "voronoi"))

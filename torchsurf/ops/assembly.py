@@ -39,6 +39,20 @@ def _cached(topo: Topology, name: str, make):
     return topo.cache[name]
 
 
+#: Faces per chunk of the cotangent pass: small enough for the temporaries to stay in cache.
+FACE_CHUNK = 32768
+
+
+def face_chunks(topo: Topology) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """Contiguous ``(faces_t, face_edges_t)`` blocks of (3, <=FACE_CHUNK) for the face pass."""
+    def make():
+        ft, fet = topo.faces.T, topo.face_edges.T
+        return [(ft[:, s:s + FACE_CHUNK].contiguous(), fet[:, s:s + FACE_CHUNK].contiguous())
+                for s in range(0, ft.shape[1], FACE_CHUNK)]
+
+    return _cached(topo, "face_chunks", make)
+
+
 def vertex_pattern(topo: Topology) -> Pattern:
     """(V, V) pattern of diagonal + both half-edges of every edge.
 
@@ -54,6 +68,18 @@ def vertex_pattern(topo: Topology) -> Pattern:
         return _pattern(rows, cols, (n, n))
 
     return _cached(topo, "vertex_pattern", make)
+
+
+def symmetric_vertex_pattern(topo: Topology) -> Pattern:
+    """:func:`vertex_pattern` for symmetric matrices: source layout ``V`` diagonal values, then
+    one value per edge (both half-edge entries read it)."""
+    def make():
+        p = vertex_pattern(topo)
+        n = topo.n_verts
+        perm = torch.where(p.perm < n, p.perm, n + (p.perm - n) // 2)
+        return Pattern(p.indices, perm, p.shape)
+
+    return _cached(topo, "symmetric_vertex_pattern", make)
 
 
 def gradient_pattern(topo: Topology) -> Pattern:

@@ -12,6 +12,7 @@ import torch
 
 from ..errors import InputError
 from ..structures.topology import NEXT, PREV, Topology
+from .cotan import cotangent_kernel
 
 
 def _safe_norm(x: torch.Tensor, dim: int = -1, keepdim: bool = False) -> torch.Tensor:
@@ -53,15 +54,9 @@ def corner_angles(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
 
 
 def corner_cotangents(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
-    """(F, 3) cotangent of the angle at each corner, ``a . b / |a x b|``.
-
-    Zero-area faces (``|a x b| = 0``) get zero cotangents: their stiffness contribution is
-    dropped instead of turning the operator into inf/NaN (libigl returns inf/NaN there).
-    """
-    a, b = face_corners(verts, faces)
-    cross = _safe_norm(torch.linalg.cross(a, b, dim=-1))
-    ok = cross > 0
-    return torch.where(ok, (a * b).sum(-1) / torch.where(ok, cross, torch.ones_like(cross)), torch.zeros_like(cross))
+    """(F, 3) cotangent of the angle at each corner; zero on zero-area faces
+    (see :func:`~torchsurf.ops.cotan.cotangent_kernel`)."""
+    return 2 * cotangent_kernel(verts.T.contiguous(), faces.T.contiguous())[0].T
 
 
 def edge_lengths(verts: torch.Tensor, edges: torch.Tensor) -> torch.Tensor:

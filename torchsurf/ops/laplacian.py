@@ -15,8 +15,9 @@ import torch
 from ..errors import InputError
 from ..structures.meshes import Meshes
 from ..structures.topology import PREV
-from .assembly import vertex_pattern
-from .geometry import corner_cotangents, edge_lengths, face_corners, _safe_norm
+from .assembly import symmetric_vertex_pattern, vertex_pattern
+from .cotan import KINDS, cotan_pass
+from .geometry import _safe_norm, edge_lengths, face_corners
 from .mass import vertex_areas
 
 WEIGHTS = ("uniform", "scale_umbrella", "kernel", "cotan", "mean_value")
@@ -26,10 +27,26 @@ NORMALIZE = ("none", "row", "sym", "area")
 def cotan_edge_weights(meshes: Meshes, clamp_negative: bool = False) -> torch.Tensor:
     """(E,) symmetric cotangent weights ``(cot alpha_ij + cot beta_ij) / 2``; boundary edges
     keep their single term. ``clamp_negative`` zeroes negative weights (obtuse pairs)."""
-    topo = meshes.topology
-    cot = corner_cotangents(meshes.verts_packed(), topo.faces)
-    w = cot.new_zeros(topo.n_edges).index_add(0, topo.face_edges.reshape(-1), 0.5 * cot.reshape(-1))
+    w = cotan_pass(meshes)[0]
     return w.clamp(min=0) if clamp_negative else w
+
+
+def _stiffness(topo, w: torch.Tensor) -> torch.Tensor:
+    """(V, V) ``D - W`` from symmetric edge weights ``w`` (E,)."""
+    deg = w.new_zeros(topo.n_verts).index_add(0, topo.edges[:, 0], w).index_add(0, topo.edges[:, 1], w)
+    return symmetric_vertex_pattern(topo).build(torch.cat([deg, -w]))
+
+
+def _stiffness(topo, w: torch.Tensor) -> torch.Tensor:
+    """(V, V) ``D - W`` from symmetric edge weights ``w`` (E,)."""
+    deg = w.new_zeros(topo.n_verts).index_add(0, topo.edges[:, 0], w).index_add(0, topo.edges[:, 1], w)
+    return symmetric_vertex_pattern(topo).build(torch.cat([deg, -w]))
+
+
+def _edge_sum(topo, per_corner: torch.Tensor) -> torch.Tensor:
+    """(E,) sum of (3, F) corner values over the edges opposite the corners."""
+    return per_corner.new_zeros(topo.n_edges).index_add(0, transposed_face_edges(topo).reshape(-1),
+                                                        per_corner.reshape(-1))
 
 
 def mean_value_halfedge_weights(meshes: Meshes) -> torch.Tensor:
@@ -124,4 +141,16 @@ def laplacian(meshes: Meshes, weights: str = "cotan", normalize: str = "none", *
 
 def cotmatrix(meshes: Meshes) -> torch.Tensor:
     """(V, V) cotangent stiffness matrix ``C`` (PSD, ``D - W``); ``C == -igl.cotmatrix``."""
-    return laplacian(meshes, "cotan", "none")
+    return _stiffness(meshes.topology, cotan_edge_weights(meshes))
+
+
+def stiffness_and_mass(meshes: Meshes, mass: str = "voronoi") -> tuple[torch.Tensor, torch.Tensor]:
+    """``(cotmatrix(meshes), vertex_areas(meshes, mass))`` from one pass over the faces.
+
+    Returns:
+        C: (V, V) sparse COO stiffness; areas: (V,) vertex areas (the diagonal of ``M``).
+    """
+    if mass not in KINDS:
+        raise InputError(f"mass kind must be one of {KINDS}, got {mass!r}")
+    w, areas = cotan_pass(meshes, edge_weights=True, mass=mass)
+    return _stiffness(meshes.topology, w), areas

@@ -6,11 +6,9 @@ import torch
 
 from ..errors import InputError
 from ..structures.meshes import Meshes
-from ..structures.topology import NEXT, PREV
 from .assembly import diagonal
-from .geometry import corner_cotangents, face_areas, face_corners
-
-KINDS = ("voronoi", "barycentric", "circumcentric")
+from .cotan import KINDS, cotan_pass
+from .geometry import face_areas
 
 
 def vertex_areas(meshes: Meshes, kind: str = "voronoi") -> torch.Tensor:
@@ -25,23 +23,7 @@ def vertex_areas(meshes: Meshes, kind: str = "voronoi") -> torch.Tensor:
     """
     if kind not in KINDS:
         raise InputError(f"mass kind must be one of {KINDS}, got {kind!r}")
-    v, f = meshes.verts_packed(), meshes.faces_packed()
-    area = face_areas(v, f)
-    if kind == "barycentric":
-        per_corner = (area / 3)[:, None].expand(-1, 3)
-    else:
-        a, b = face_corners(v, f)
-        dot = (a * b).sum(-1)
-        cot = corner_cotangents(v, f)
-        la2, lb2 = (a * a).sum(-1), (b * b).sum(-1)
-        # corner c: edge a = (c, c+1) is opposite corner c+2, edge b = (c, c+2) opposite c+1
-        per_corner = (la2 * cot[:, PREV.to(f.device)] + lb2 * cot[:, NEXT.to(f.device)]) / 8
-        if kind == "voronoi":
-            obtuse = dot < 0
-            face_obtuse = obtuse.any(1, keepdim=True)
-            fallback = torch.where(obtuse, area[:, None] / 2, area[:, None] / 4)
-            per_corner = torch.where(face_obtuse, fallback, per_corner)
-    return v.new_zeros(v.shape[0]).index_add(0, f.reshape(-1), per_corner.reshape(-1))
+    return cotan_pass(meshes, edge_weights=False, mass=kind)[1]
 
 
 def massmatrix(meshes: Meshes, kind: str = "voronoi") -> torch.Tensor:
