@@ -4,7 +4,7 @@ Sign convention: every Laplacian is ``D - W`` (positive semidefinite); see
 :mod:`torchsurf.ops.laplacian`.
 """
 
-# from .curvature import angle_defect, gaussian_curvature, mean_curvature, mean_curvature_normal
+from .curvature import angle_defect, gaussian_curvature, mean_curvature, mean_curvature_normal
 from .geometry import (corner_angles, corner_cotangents, dihedral_angles, edge_lengths, face_areas,
                        face_normals, mean_edge_length, vertex_normals)
 from .gradient import divergence_operator, face_gradient, gradient_operator

@@ -1,0 +1,77 @@
+import math
+
+import pytest
+import torch
+
+from conftest import SHARED_MESHES
+from torchsurf.ops import angle_defect, gaussian_curvature, mean_curvature, mean_curvature_normal, vertex_normals
+from torchsurf.structures import Meshes, grid, icosphere, read_mesh, torus, uv_sphere
+
+
+@pytest.mark.parametrize("radius", [0.5, 3.0])
+def test_sphere_mean_curvature_within_one_percent(radius):
+    m = Meshes(*icosphere(5, radius))
+    h = mean_curvature(m)
+    assert (h - 1 / radius).abs().max() < 0.01 / radius
+    k = mean_curvature_normal(m)
+    n = vertex_normals(m.verts_packed(), m.faces_packed())
+    # the mean-curvature normal points along the outward normal with length 2H
+    assert ((k / k.norm(dim=1, keepdim=True)) * n).sum(1).min() > 1 - 1e-5
+
+
+def test_sphere_gaussian_curvature():
+    m = Meshes(*icosphere(5, 2.0))
+    assert (gaussian_curvature(m) - 0.25).abs().max() < 0.01 * 0.25
+
+
+@pytest.mark.parametrize("mesh", [icosphere(3), torus(30, 12), uv_sphere(12, 20)], ids=["sphere", "torus", "uv"])
+def test_gauss_bonnet_closed(mesh):
+    m = Meshes(*mesh)
+    v, f = mesh
+    chi = v.shape[0] - m.topology.n_edges + f.shape[0]
+    assert abs(float(angle_defect(m).sum()) - 2 * math.pi * chi) < 1e-8
+
+
+@pytest.mark.skipif(not SHARED_MESHES, reason="shared meshes absent")
+@pytest.mark.data
+@pytest.mark.parametrize("name", ["fandisk.obj", "homer.obj", "spot.obj"])
+def test_gauss_bonnet_shared_closed_meshes(name):
+    from conftest import MESH_DIR
+
+    v, f = read_mesh(MESH_DIR / name)
+    m = Meshes(v, f)
+    chi = v.shape[0] - m.topology.n_edges + f.shape[0]
+    assert chi == 2
+    assert abs(float(angle_defect(m).sum()) - 2 * math.pi * chi) < 1e-8
+
+
+def test_gauss_bonnet_with_boundary():
+    # disk: sum of K_i A_i over interior + geodesic turning at the boundary = 2 pi chi = 2 pi
+    m = Meshes(*grid(7, 7, jitter=0.3, height=lambda x, y: 0.3 * x * y))
+    assert abs(float(angle_defect(m).sum()) - 2 * math.pi) < 1e-10
+
+
+def test_torus_mean_curvature_matches_closed_form():
+    major, minor = 1.0, 0.3
+    m = Meshes(*torus(160, 64, major, minor))
+    v = m.verts_packed()
+    rho = torch.sqrt(v[:, 0] ** 2 + v[:, 1] ** 2)
+    cos_s = (rho - major) / minor
+    exact = (major + 2 * minor * cos_s) / (2 * minor * (major + minor * cos_s))
+    assert (mean_curvature(m) - exact).abs().max() < 0.01 * exact.abs().max()
+
+
+def test_boundary_vertices_are_nan_and_flat_is_zero():
+    m = Meshes(*grid(6, 6, jitter=0.3))
+    h = mean_curvature(m)
+    b = m.topology.is_boundary_vertex
+    assert torch.isnan(h[b]).all()
+    assert h[~b].abs().max() < 1e-12
+
+
+def test_curvature_gradcheck():
+    v, f = icosphere(1)
+    m = Meshes(v, f)
+    x = v.clone().requires_grad_()
+    assert torch.autograd.gradcheck(lambda p: mean_curvature(m.with_verts(p)), (x,), eps=1e-6, atol=1e-6)
+    assert torch.autograd.gradcheck(lambda p: angle_defect(m.with_verts(p)), (x,), eps=1e-6, atol=1e-6)
