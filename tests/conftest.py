@@ -4,8 +4,6 @@ from pathlib import Path
 import pytest
 import torch
 
-torch.set_default_dtype(torch.float64)
-
 DATA = Path(os.environ.get("TORCHSURF_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 MESH_DIR = DATA / "meshes"
 SHARED_MESHES = sorted(MESH_DIR.glob("*")) if MESH_DIR.is_dir() else []

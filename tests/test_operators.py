@@ -68,7 +68,7 @@ def test_rows_sum_to_zero(weights, normalize):
         # the kernel is the constants, or D^(1/2) 1 for the symmetric normalisation
         null = halfedge_weights(m, weights).new_zeros(lap.shape[0]).index_add(
             0, m.topology.edges.reshape(-1), halfedge_weights(m, weights)).sqrt() if normalize == "sym" \
-            else torch.ones(lap.shape[0])
+            else torch.ones(lap.shape[0], dtype=torch.float64)
         assert torch.sparse.mm(lap, null[:, None]).abs().max() < 1e-12
 
 
@@ -112,7 +112,7 @@ def test_gradient_divergence_identities():
     x = flat.verts_packed()
     f = 2 * x[:, 0] - x[:, 1]
     grad = face_gradient(flat, f)
-    assert torch.allclose(grad, torch.tensor([2.0, -1.0, 0.0]).expand_as(grad), atol=1e-12)
+    assert torch.allclose(grad, torch.tensor([2.0, -1.0, 0.0], dtype=torch.float64).expand_as(grad), atol=1e-12)
     assert torch.allclose(gradient_operator(flat).to_dense() @ f, grad.reshape(-1), atol=1e-12)
     assert torch.allclose(face_gradient(flat, torch.stack([f, f], 1))[..., 1], grad)
 
@@ -124,7 +124,7 @@ def test_area_laplacian_is_mass_scaled_stiffness():
 
 
 def test_raw_weight_values():
-    v = torch.tensor([[0.0, 0, 0], [2, 0, 0], [0, 1, 0]])
+    v = torch.tensor([[0.0, 0, 0], [2, 0, 0], [0, 1, 0]], dtype=torch.float64)
     m = Meshes(v, torch.tensor([[0, 1, 2]]))
     e = m.topology.edges  # (0,1) (0,2) (1,2)
     length = (v[e[:, 0]] - v[e[:, 1]]).norm(dim=1)
@@ -132,10 +132,10 @@ def test_raw_weight_values():
     assert torch.allclose(halfedge_weights(m, "kernel", sigma=0.5)[::2], torch.exp(-(length / 0.5) ** 2))
     # cot at vertex 2 is 1/2 (legs 1, 2), at vertex 1 it is 2, at the right angle 0
     cot = cotan_edge_weights(m)
-    assert torch.allclose(cot, torch.tensor([0.25, 1.0, 0.0]), atol=1e-15)
+    assert torch.allclose(cot, torch.tensor([0.25, 1.0, 0.0], dtype=torch.float64), atol=1e-15)
     mv = halfedge_weights(m, "mean_value")
     # at vertex 0 (angle 90°): tan(45°) / l for each of its edges
-    assert torch.allclose(mv[0], torch.tensor(1 / 2.0)) and torch.allclose(mv[2], torch.tensor(1.0))
+    assert float(mv[0]) == 0.5 and float(mv[2]) == 1.0
     with pytest.raises(InputError, match="weights"):
         laplacian(m, "cotangent")
     with pytest.raises(InputError, match="normalize"):
@@ -187,7 +187,7 @@ def test_dihedral_angles_of_a_fold():
 def test_vertex_normals_on_sphere(weighting):
     v, f = icosphere(4, radius=2.0)
     n = vertex_normals(v, f, weighting)
-    assert torch.allclose(n.norm(dim=1), torch.ones(v.shape[0]))
+    assert torch.allclose(n.norm(dim=1), torch.ones(v.shape[0], dtype=torch.float64))
     assert ((n * v / 2).sum(1) > 1 - 1e-3).all()
 
 
@@ -232,7 +232,7 @@ def test_pattern_cached_on_topology():
 def _small():
     v, f = icosphere(1)
     g = torch.Generator().manual_seed(0)
-    return Meshes(v + 0.05 * torch.randn(v.shape, generator=g), f)
+    return Meshes(v + 0.05 * torch.randn(v.shape, generator=g, dtype=torch.float64), f)
 
 
 @pytest.mark.parametrize("fn", [

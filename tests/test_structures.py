@@ -85,7 +85,7 @@ def test_save_is_atomic_and_never_clobbers(tmp_path):
 
 def test_drop_unreferenced():
     v, f = icosphere(1)
-    v = torch.cat([v[:3], torch.ones(2, 3), v[3:]])
+    v = torch.cat([v[:3], torch.ones(2, 3, dtype=torch.float64), v[3:]])
     f = torch.where(f >= 3, f + 2, f)
     m = Meshes(v, f)
     assert m.reports[0].warnings[0].indices == [3, 4]

@@ -45,8 +45,8 @@ def angle_defect(meshes: Meshes) -> torch.Tensor:
     f = meshes.faces_packed()
     total = corner_angles(meshes.verts_packed(), f)
     s = total.new_zeros(meshes.verts_packed().shape[0]).index_add(0, f.reshape(-1), total.reshape(-1))
-    full = torch.where(meshes.topology.is_boundary_vertex, math.pi, 2 * math.pi)
-    return full.to(s.dtype) - s
+    full = torch.where(meshes.topology.is_boundary_vertex, torch.full_like(s, math.pi), torch.full_like(s, 2 * math.pi))
+    return full - s
 
 
 def gaussian_curvature(meshes: Meshes, mass: str = "voronoi") -> torch.Tensor:

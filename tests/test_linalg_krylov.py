@@ -1,0 +1,198 @@
+"""Batched CG and BiCGStab of torchsurf.linalg against scipy direct solves."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spl
+import torch
+
+from torchsurf.errors import InputError, NonFiniteError, SolverError
+from torchsurf.linalg import SparseMatrix, bicgstab, cg, from_scipy
+
+NX = 12  # grid side: n = 144 unknowns
+
+
+def grid_laplacian(nx=NX, shift=0.1):
+    """5-point Laplacian of an nx x nx grid (Dirichlet) plus shift * I: SPD, diagonal 4 + shift."""
+    e = np.ones(nx)
+    T = sp.diags([-e[:-1], 2 * e, -e[:-1]], [-1, 0, 1])
+    I = sp.eye(nx)
+    return (sp.kron(T, I) + sp.kron(I, T) + shift * sp.eye(nx * nx)).tocsr()
+
+
+def convection_diffusion(nx=NX):
+    """Non-symmetric: the grid Laplacian plus an upwind convection term."""
+    e = np.ones(nx)
+    D = sp.diags([-e[:-1], e], [-1, 0])
+    return (grid_laplacian(nx) + 0.8 * sp.kron(sp.eye(nx), D)).tocsr()
+
+
+def eigenvector(k, l, nx=NX):
+    """Eigenvector of grid_laplacian (sin x sin modes)."""
+    s = np.arange(1, nx + 1)
+    return np.kron(np.sin(np.pi * k * s / (nx + 1)), np.sin(np.pi * l * s / (nx + 1)))
+
+
+def rhs(n, k, seed=0):
+    return torch.from_numpy(np.random.default_rng(seed).standard_normal((n, k)))
+
+
+def operators(S):
+    A = from_scipy(S)
+    csr = torch.sparse_csr_tensor(torch.from_numpy(S.indptr), torch.from_numpy(S.indices),
+                                  torch.from_numpy(S.data), S.shape)
+    M = SparseMatrix.from_coo(A)
+    return {"coo": A, "csr": csr, "SparseMatrix": M}
+
+
+@pytest.mark.parametrize("kind", ["coo", "csr", "SparseMatrix", "callable"])
+def test_cg_multi_rhs_matches_scipy(kind):
+    S = grid_laplacian()
+    ops = operators(S)
+    A = ops.get(kind, ops["SparseMatrix"].matmul)
+    B = rhs(S.shape[0], 4)
+    res = cg(A, B, rtol=1e-12, preconditioner=None if kind == "callable" else "jacobi")
+    ref = spl.spsolve(S.tocsc(), B.numpy())
+    np.testing.assert_allclose(res.solution.numpy(), ref, rtol=0, atol=1e-9)
+    assert res.converged.all() and (res.residuals <= 1e-12).all()
+    assert res.iterations.shape == (4,) and (res.iterations > 5).all()
+
+
+def test_cg_vector_rhs_gives_scalar_stats():
+    S = grid_laplacian()
+    b = rhs(S.shape[0], 1)[:, 0]
+    res = cg(from_scipy(S), b)
+    assert res.solution.shape == b.shape and res.iterations.dim() == 0 and bool(res.converged)
+    np.testing.assert_allclose(res.solution.numpy(), spl.spsolve(S.tocsc(), b.numpy()), atol=1e-8)
+
+
+def test_cg_columns_converge_and_freeze_independently():
+    S = grid_laplacian()
+    A = from_scipy(S)
+    n = S.shape[0]
+    three_modes = eigenvector(1, 1) + eigenvector(2, 3) + eigenvector(5, 4)
+    B = torch.stack([torch.zeros(n, dtype=torch.float64), torch.from_numpy(eigenvector(2, 1)),
+                     torch.from_numpy(three_modes), rhs(n, 1)[:, 0]], 1)
+    res = cg(A, B, rtol=1e-10)
+    # CG needs one iteration per distinct eigenvalue present in b (Jacobi is a scalar here).
+    assert res.iterations.tolist()[:3] == [0, 1, 3] and res.iterations[3] > 10
+    assert torch.all(res.solution[:, 0] == 0)
+    np.testing.assert_allclose(res.solution.numpy(), spl.spsolve(S.tocsc(), B.numpy()), atol=1e-9)
+    # Frozen columns do not move while the others iterate: stopping early leaves them identical.
+    short = cg(A, B, rtol=1e-10, maxiter=3, raise_on_fail=False)
+    assert torch.equal(short.solution[:, :3], res.solution[:, :3])
+    assert short.converged.tolist() == [True, True, True, False]
+
+
+def test_cg_initial_guess_at_the_solution_needs_no_iteration():
+    S = grid_laplacian()
+    B = rhs(S.shape[0], 2)
+    x = torch.from_numpy(spl.spsolve(S.tocsc(), B.numpy()))
+    res = cg(from_scipy(S), B, x0=x, rtol=1e-8)
+    assert res.iterations.tolist() == [0, 0]
+
+
+def test_cg_raises_when_it_does_not_converge():
+    S = grid_laplacian()
+    B = rhs(S.shape[0], 3)
+    with pytest.raises(SolverError, match=r"cg did not converge within maxiter=4 .*columns 0, 1, 2"):
+        cg(from_scipy(S), B, maxiter=4)
+    res = cg(from_scipy(S), B, maxiter=4, raise_on_fail=False)
+    assert not res.converged.any() and (res.residuals > 1e-3).all() and (res.iterations == 4).all()
+
+
+def test_cg_breakdown_on_indefinite_matrix():
+    indefinite = from_scipy(sp.csr_matrix(np.array([[1.0, 2.0], [2.0, 1.0]])))  # eigenvalues 3, -1
+    b = torch.tensor([1.0, -1.0], dtype=torch.float64)
+    with pytest.raises(SolverError, match="not symmetric positive definite"):
+        cg(indefinite, b)
+    with pytest.raises(SolverError, match="non-positive diagonal"):
+        cg(from_scipy(grid_laplacian(shift=-5.0)), rhs(NX * NX, 1))
+    with pytest.raises(SolverError, match=r"p\^T A p <= 0"):
+        cg(from_scipy(sp.diags([1.0, -1.0])), torch.tensor([0.0, 1.0], dtype=torch.float64),
+           preconditioner=None)
+
+
+def test_non_finite_input_and_iterates_raise():
+    S = grid_laplacian()
+    A = from_scipy(S)
+    B = rhs(S.shape[0], 2)
+    B[3, 1] = float("nan")
+    with pytest.raises(InputError, match="B has 1 non-finite"):
+        cg(A, B)
+    with pytest.raises(InputError, match="non-finite values"):
+        bicgstab(torch.sparse_coo_tensor(A.indices(), A.values() * float("inf"), A.shape), B)
+
+    calls = []
+
+    def poisoned(X):  # call 1: initial residual; call 2: first iteration
+        calls.append(1)
+        Y = A @ X
+        return Y * float("nan") if len(calls) == 2 else Y
+
+    for solver in (cg, bicgstab):
+        calls.clear()
+        with pytest.raises(NonFiniteError) as err:
+            solver(poisoned, rhs(S.shape[0], 2), preconditioner=None)
+        assert err.value.iteration == 1
+
+
+@pytest.mark.parametrize("preconditioner", ["jacobi", None])
+def test_bicgstab_multi_rhs_matches_scipy(preconditioner):
+    S = convection_diffusion()
+    B = torch.cat([torch.zeros(S.shape[0], 1, dtype=torch.float64), rhs(S.shape[0], 3)], 1)
+    res = bicgstab(from_scipy(S), B, rtol=1e-12, preconditioner=preconditioner)
+    np.testing.assert_allclose(res.solution.numpy(), spl.spsolve(S.tocsc(), B.numpy()), atol=1e-9)
+    assert res.converged.all() and (res.residuals <= 1e-12).all()
+    assert res.iterations[0] == 0 and (res.iterations[1:] > 5).all()
+
+
+def test_bicgstab_handles_symmetric_and_vector_input():
+    S = grid_laplacian()
+    b = rhs(S.shape[0], 1)[:, 0]
+    res = bicgstab(SparseMatrix.from_coo(from_scipy(S)), b)
+    np.testing.assert_allclose(res.solution.numpy(), spl.spsolve(S.tocsc(), b.numpy()), atol=1e-8)
+
+
+def test_bicgstab_breakdown_and_zero_diagonal():
+    rotation = from_scipy(sp.csr_matrix(np.array([[0.0, 1.0], [-1.0, 0.0]])))
+    b = torch.tensor([1.0, 0.0], dtype=torch.float64)
+    with pytest.raises(SolverError, match="bicgstab broke down at iteration 1"):
+        bicgstab(rotation, b, preconditioner=None)
+    with pytest.raises(InputError, match="zero diagonal"):
+        bicgstab(rotation, b)
+
+
+def test_bad_arguments_raise_input_error():
+    S = grid_laplacian()
+    A = from_scipy(S)
+    n = S.shape[0]
+    B = rhs(n, 2)
+    with pytest.raises(InputError, match="square"):
+        cg(from_scipy(sp.random(4, 5, 0.5, random_state=0)), torch.ones(4, dtype=torch.float64))
+    with pytest.raises(InputError, match=rf"shape \({n},\) or \({n}, k\)"):
+        cg(A, rhs(n + 1, 2))
+    with pytest.raises(InputError, match="dtype"):
+        cg(A, B.float())
+    with pytest.raises(InputError, match="x0 must have the shape"):
+        cg(A, B, x0=B[:, :1])
+    with pytest.raises(InputError, match="rtol"):
+        cg(A, B, rtol=-1.0)
+    with pytest.raises(InputError, match="maxiter"):
+        bicgstab(A, B, maxiter=2.5)
+    with pytest.raises(InputError, match="preconditioner must be"):
+        cg(A, B, preconditioner="ilu")
+    with pytest.raises(InputError, match="needs the diagonal"):
+        cg(A.__matmul__, B)
+    with pytest.raises(InputError, match="dense matrix"):
+        cg(A.to_dense(), B)
+    with pytest.raises(InputError, match="A returned"):
+        cg(lambda X: X[:, :1], B, preconditioner=None)
+
+
+def test_callable_preconditioner_is_used():
+    S = grid_laplacian(shift=0.0)
+    B = rhs(S.shape[0], 2)
+    exact = spl.factorized(S.tocsc())  # a perfect preconditioner: converges in one iteration
+    res = cg(from_scipy(S), B, preconditioner=lambda R: torch.from_numpy(exact(R.numpy())))
+    assert res.iterations.tolist() == [1, 1]

@@ -1,0 +1,166 @@
+"""Sparse products and conversions of torchsurf.linalg against scipy and dense torch."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import torch
+
+from torchsurf.errors import InputError
+from torchsurf.linalg import SparseMatrix, from_scipy, spmm, to_scipy
+
+CUDA = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+
+
+def random_sparse(m, n, density=0.2, seed=0):
+    return sp.random(m, n, density, random_state=seed, format="csr") + sp.eye(m, n, format="csr")
+
+
+def coo(indices, values, shape):
+    return torch.sparse_coo_tensor(indices, values, shape, is_coalesced=True, check_invariants=False)
+
+
+@pytest.mark.parametrize("k", [None, 1, 3])
+def test_spmm_matches_scipy(k):
+    S = random_sparse(30, 20)
+    X = torch.rand((20,) if k is None else (20, k), dtype=torch.float64)
+    Y = spmm(from_scipy(S), X)
+    assert Y.shape == ((30,) if k is None else (30, k))
+    np.testing.assert_allclose(Y.numpy(), S @ X.numpy(), rtol=1e-13, atol=1e-14)
+
+
+def test_spmm_sums_duplicates_of_uncoalesced_input():
+    A = torch.sparse_coo_tensor([[0, 0, 1], [1, 1, 0]], [1.0, 2.0, 5.0], (2, 2), dtype=torch.float64,
+                                check_invariants=False)
+    assert not A.is_coalesced()
+    Y = spmm(A, torch.tensor([1.0, 10.0], dtype=torch.float64))
+    assert Y.tolist() == [30.0, 5.0]
+
+
+def test_spmm_gradcheck_values_and_x():
+    A = from_scipy(random_sparse(7, 5, 0.4, seed=1))
+    v = A.values().clone().requires_grad_()
+    X = torch.rand(5, 3, dtype=torch.float64, requires_grad=True)
+
+    def f(v, X):
+        return spmm(coo(A.indices(), v, A.shape), X)
+
+    assert torch.autograd.gradcheck(f, (v, X))
+    assert torch.autograd.gradgradcheck(f, (v, X))
+    assert torch.autograd.gradcheck(lambda v, x: spmm(coo(A.indices(), v, A.shape), x),
+                                    (v, X[:, 0].detach().clone().requires_grad_()))
+
+
+def test_spmm_value_gradient_reaches_the_builder_and_matches_dense():
+    S = random_sparse(12, 9, 0.3, seed=2)
+    A0 = from_scipy(S)
+    w = torch.rand(A0.values().shape, dtype=torch.float64, requires_grad=True)
+    X = torch.rand(9, 2, dtype=torch.float64)
+    (spmm(coo(A0.indices(), w.exp(), A0.shape), X) ** 2).sum().backward()
+    w_dense = w.detach().clone().requires_grad_()
+    dense = torch.zeros(12, 9, dtype=torch.float64).index_put((A0.indices()[0], A0.indices()[1]),
+                                                               w_dense.exp())
+    ((dense @ X) ** 2).sum().backward()
+    torch.testing.assert_close(w.grad, w_dense.grad, rtol=1e-12, atol=1e-12)
+
+
+def test_spmm_backward_is_edgewise_not_dense():
+    n = 2_000_000  # a dense (n, n) gradient would need 32 TB
+    idx = torch.arange(n).repeat(2, 1)
+    v = torch.full((n,), 2.0, dtype=torch.float64, requires_grad=True)
+    X = torch.rand(n, 2, dtype=torch.float64, requires_grad=True)
+    spmm(coo(idx, v, (n, n)), X).sum().backward()
+    torch.testing.assert_close(v.grad, X.detach().sum(1))
+    torch.testing.assert_close(X.grad, torch.full((n, 2), 2.0, dtype=torch.float64))
+
+
+def test_sparse_matrix_products_match_scipy():
+    S = random_sparse(40, 25, seed=3)
+    M = SparseMatrix.from_coo(from_scipy(S))
+    assert M.shape == (40, 25) and M.nnz == S.nnz and M.dtype == torch.float64
+    X = torch.rand(25, 3, dtype=torch.float64)
+    Y = torch.rand(40, 4, dtype=torch.float64)
+    np.testing.assert_allclose((M @ X).numpy(), S @ X.numpy(), rtol=1e-13)
+    np.testing.assert_allclose(M.matmul(X[:, 0]).numpy(), S @ X[:, 0].numpy(), rtol=1e-13)
+    np.testing.assert_allclose((M.t() @ Y).numpy(), S.T @ Y.numpy(), rtol=1e-13)
+    np.testing.assert_allclose((M @ X.t().contiguous().t()).numpy(), S @ X.numpy(), rtol=1e-13)
+    assert M.t().t() is M and M.t().shape == (25, 40)
+    assert abs(M.to_scipy() - S).max() == 0
+
+
+def test_sparse_matrix_diagonal_keeps_missing_entries_zero():
+    S = sp.csr_matrix(np.array([[2.0, 1.0, 0.0], [0.0, 0.0, 3.0], [4.0, 0.0, -5.0]]))
+    M = SparseMatrix.from_coo(from_scipy(S))
+    assert M.diagonal().tolist() == [2.0, 0.0, -5.0]
+
+
+def test_sparse_matrix_gradcheck_x_and_detached_values():
+    A = from_scipy(random_sparse(8, 6, 0.4, seed=4))
+    v = A.values().clone().requires_grad_()
+    M = SparseMatrix.from_coo(coo(A.indices(), v, A.shape))
+    X = torch.rand(6, 2, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(M.matmul, (X,))
+    assert torch.autograd.gradgradcheck(M.matmul, (X,))
+    assert not (M @ X.detach()).requires_grad  # values are frozen at construction
+
+
+def test_sparse_matrix_from_csr_tensor():
+    S = random_sparse(10, 10, seed=5)
+    csr = torch.sparse_csr_tensor(torch.from_numpy(S.indptr), torch.from_numpy(S.indices),
+                                  torch.from_numpy(S.data), S.shape)
+    X = torch.rand(10, 2, dtype=torch.float64)
+    np.testing.assert_allclose((SparseMatrix.from_csr(csr) @ X).numpy(), S @ X.numpy(), rtol=1e-13)
+    assert abs(to_scipy(csr) - S).max() == 0
+
+
+def test_scipy_round_trip_sums_duplicates():
+    S = sp.coo_matrix(([1.0, 2.0, 3.0], ([0, 0, 2], [1, 1, 0])), shape=(3, 4))
+    A = from_scipy(S, dtype=torch.float32)
+    assert A.is_coalesced() and A.dtype == torch.float32 and A.shape == (3, 4)
+    assert A.indices().tolist() == [[0, 2], [1, 0]] and A.values().tolist() == [3.0, 3.0]
+    B = to_scipy(A)
+    assert isinstance(B, sp.csr_matrix) and (B != S.tocsr()).nnz == 0
+
+
+def test_bad_inputs_raise_input_error():
+    A = from_scipy(random_sparse(5, 4))
+    X = torch.rand(4, 2, dtype=torch.float64)
+    with pytest.raises(InputError, match="sparse_coo_tensor"):
+        spmm(A.to_dense(), X)
+    with pytest.raises(InputError, match=r"shape \(4,\) or \(4, k\)"):
+        spmm(A, torch.rand(5, 2, dtype=torch.float64))
+    with pytest.raises(InputError, match="dtype"):
+        spmm(A, X.float())
+    with pytest.raises(InputError, match="floating-point"):
+        spmm(torch.sparse_coo_tensor([[0], [0]], [1], (2, 2)), torch.ones(2, dtype=torch.int64))
+    with pytest.raises(InputError, match="non-finite"):
+        spmm(A, X.index_put((torch.tensor([1]), torch.tensor([0])), torch.tensor(float("nan"),
+                                                                                  dtype=X.dtype)))
+    bad = coo(A.indices(), A.values().clone().index_fill_(0, torch.tensor([2]), float("inf")),
+              A.shape)
+    with pytest.raises(InputError, match="non-finite values"):
+        spmm(bad, X)
+    with pytest.raises(InputError, match="non-finite values"):
+        SparseMatrix.from_coo(bad)
+    with pytest.raises(InputError, match="shape"):
+        SparseMatrix.from_coo(A).matmul(torch.rand(3, dtype=torch.float64))
+    with pytest.raises(InputError, match="sparse_csr_tensor"):
+        SparseMatrix.from_csr(A)
+    with pytest.raises(InputError, match="scipy sparse"):
+        from_scipy(np.eye(3))
+    with pytest.raises(InputError, match="to_scipy"):
+        to_scipy(torch.eye(3))
+
+
+@CUDA
+def test_products_on_cuda_match_cpu():
+    A = from_scipy(random_sparse(50, 30, seed=6))
+    X = torch.rand(30, 3, dtype=torch.float64)
+    Ac, Xc = A.cuda(), X.cuda().requires_grad_()
+    Y = spmm(Ac, Xc)
+    assert Y.is_cuda
+    torch.testing.assert_close(Y.cpu(), spmm(A, X))
+    torch.testing.assert_close((SparseMatrix.from_coo(Ac) @ Xc).cpu(), spmm(A, X))
+    Y.sum().backward()
+    torch.testing.assert_close(Xc.grad.cpu(), spmm(A.t().coalesce(), torch.ones(50, 3, dtype=X.dtype)))
+    with pytest.raises(InputError, match="is on"):
+        spmm(Ac, X)
