@@ -1,0 +1,134 @@
+"""The built-in default job (``torchsurf demo``): operators, curvature and batched implicit
+fairing on meshes generated in code, with a JSON report, renders and a convergence plot."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import torch
+
+from .atomic import atomic_path
+from .linalg import solve
+from .loop import Scheme, run
+from .ops import angle_defect, gaussian_curvature, mean_curvature, stiffness_and_mass, vertex_normals
+from .ops.geometry import mean_edge_length
+from .plot import plot_convergence, render_mesh
+from .structures import Meshes, icosphere, torus
+
+
+class ImplicitFairing(Scheme):
+    """Semi-implicit mean-curvature flow ``(M^k + tau C^k) V^{k+1} = M^k V^k`` on a packed batch,
+    each mesh rescaled after every step to its initial area and centroid, so that the flow
+    removes noise without shrinking and converges per mesh (spec §6.2, S.I. scheme).
+
+    ``tau`` is relative to each mesh's squared mean edge length, making it scale-free.
+    """
+
+    main_key = "verts"
+
+    def __init__(self, meshes: Meshes, tau: float = 1.0):
+        self.meshes = meshes
+        self.n_items = len(meshes)
+        self.owner = meshes.vertex_batch
+        h = mean_edge_length(meshes.verts_packed(), meshes.topology, meshes.edge_batch, len(meshes))
+        self.tau = tau * h[self.owner] ** 2  # (V,) per-vertex step, constant per mesh
+
+    def item_index(self):
+        return {"verts": self.owner}
+
+    def _area_centroid(self, verts):
+        c, a = stiffness_and_mass(self.meshes.with_verts(verts))
+        area = a.new_zeros(self.n_items).index_add(0, self.owner, a)
+        centroid = verts.new_zeros(self.n_items, 3).index_add(0, self.owner, a[:, None] * verts)
+        return c, a, area, centroid / area[:, None]
+
+    def init(self):
+        verts = self.meshes.verts_packed().detach()
+        _, _, self.area0, self.centroid0 = self._area_centroid(verts)
+        return {"verts": verts}
+
+    def step(self, state, active):
+        v = state["verts"]
+        c, a, _, _ = self._area_centroid(v)
+        # (M + tau C) as one block-diagonal SPD matrix: scale C's rows by tau, add M on the diagonal.
+        rows, cols = c.indices()
+        values = self.tau[rows] * c.values() + torch.where(rows == cols, a[rows], torch.zeros_like(a[rows]))
+        system = torch.sparse_coo_tensor(c.indices(), values, c.shape, is_coalesced=True, check_invariants=False)
+        new = solve(system, a[:, None] * v)
+        _, _, area, centroid = self._area_centroid(new)
+        scale = torch.sqrt(self.area0 / area)
+        return {"verts": (new - centroid[self.owner]) * scale[self.owner, None] + self.centroid0[self.owner]}
+
+    def energies(self, state):
+        """Mean-curvature (bending) energy ``sum_i |(C V)_i|^2 / (2 A_i)`` per mesh, the discrete
+        ``int 2 H^2 dA``: ``8 pi`` for any round sphere."""
+        v = state["verts"]
+        c, a, _, _ = self._area_centroid(v)
+        cv = torch.sparse.mm(c, v)
+        return v.new_zeros(self.n_items).index_add(0, self.owner, (cv * cv).sum(1) / (2 * a))
+
+
+def _noisy(verts, faces, sigma: float, seed: int) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    n = vertex_normals(verts, faces)
+    h = mean_edge_length(verts, Meshes(verts, faces).topology)
+    return verts + sigma * h * torch.randn(verts.shape[0], 1, generator=g, dtype=verts.dtype) * n
+
+
+def run_demo(out: str | Path = "torchsurf-demo", overwrite: bool = False, quiet: bool = False) -> dict:
+    """Run the demo and write ``report.json``, PNG figures and the faired meshes to ``out``."""
+    out = Path(out)
+    sphere, ring = icosphere(4, 1.0), torus(80, 32, 1.0, 0.35)
+    clean = Meshes([sphere[0], ring[0]], [sphere[1], ring[1]])
+
+    # 1. Curvature facts on the clean meshes.
+    h, k, defect = mean_curvature(clean), gaussian_curvature(clean), angle_defect(clean)
+    n_s = sphere[0].shape[0]
+    chi = [2, 0]
+    report = {
+        "sphere_mean_curvature": {"expected": 1.0, "min": float(h[:n_s].min()), "max": float(h[:n_s].max())},
+        "sphere_gaussian_curvature": {"expected": 1.0, "min": float(k[:n_s].min()), "max": float(k[:n_s].max())},
+        "gauss_bonnet_error": [abs(float(defect[s].sum()) - 2 * math.pi * c)
+                               for s, c in zip((slice(0, n_s), slice(n_s, None)), chi)],
+    }
+
+    # 2. Batched implicit fairing of noisy copies; the items converge at different iterations.
+    small = icosphere(3, 1.0)
+    noisy = Meshes([_noisy(*small, 0.2, 0), _noisy(*sphere, 0.2, 1), _noisy(*sphere, 0.5, 2)],
+                   [small[1], sphere[1], sphere[1]])
+    result = run(ImplicitFairing(noisy, tau=0.5), max_iter=60, tol=1e-4, progress=not quiet)
+    faired = noisy.with_verts(result.state["verts"])
+    def roundness(v):  # relative spread of the distance to the centroid (0 for a sphere)
+        r = (v - v.mean(0)).norm(dim=1)
+        return float(r.std() / r.mean())
+
+    report["fairing"] = {
+        "iterations": result.iterations.tolist(),
+        "converged": result.converged.tolist(),
+        "stop_reason": result.stop_reason,
+        "radius_spread_before": [roundness(v) for v in noisy.verts_list()],
+        "radius_spread_after": [roundness(v) for v in faired.verts_list()],
+    }
+
+    # 3. Outputs, written atomically.
+    out.mkdir(parents=True, exist_ok=True)
+    v = clean.verts_packed()
+    render_mesh(v[:n_s], sphere[1], out / "sphere_mean_curvature.png", values=h[:n_s], overwrite=overwrite,
+                colorbar_label="H", title="mean curvature (expected 1)")
+    render_mesh(v[n_s:], ring[1], out / "torus_gaussian_curvature.png", values=k[n_s:], cmap="coolwarm",
+                overwrite=overwrite, colorbar_label="K", title="Gaussian curvature")
+    for name, mesh in (("noisy", noisy), ("faired", faired)):
+        hv = mean_curvature(mesh)
+        render_mesh(mesh.verts_list()[2], sphere[1], out / f"{name}_sphere.png", values=hv[-n_s:],
+                    overwrite=overwrite, colorbar_label="H", title=f"{name} sphere (noise 0.5 h)")
+    plot_convergence(result, out / "convergence.png", tol=1e-4, energy_log=True, overwrite=overwrite,
+                     title="implicit fairing: 1280 faces 0.2h, 5120 faces 0.2h, 5120 faces 0.5h")
+    faired.save([out / f"faired_{i}.obj" for i in range(len(faired))], overwrite=overwrite)
+    with atomic_path(out / "report.json", overwrite=overwrite) as tmp:
+        tmp.write_text(json.dumps(report, indent=2))
+    if not quiet:
+        print(json.dumps(report, indent=2))
+        print(f"outputs in {out.resolve()}")
+    return report
