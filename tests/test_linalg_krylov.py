@@ -9,6 +9,7 @@ import torch
 from torchsurf.errors import InputError, NonFiniteError, SolverError
 from torchsurf.linalg import SparseMatrix, bicgstab, cg, from_scipy
 
+pytestmark = pytest.mark.filterwarnings("ignore:Sparse CSR tensor support is in beta")
 NX = 12  # grid side: n = 144 unknowns
 
 
@@ -95,7 +96,7 @@ def test_cg_initial_guess_at_the_solution_needs_no_iteration():
 def test_cg_raises_when_it_does_not_converge():
     S = grid_laplacian()
     B = rhs(S.shape[0], 3)
-    with pytest.raises(SolverError, match=r"cg did not converge within maxiter=4 .*columns 0, 1, 2"):
+    with pytest.raises(SolverError, match=r"did not converge within maxiter=4 .*columns 0, 1, 2"):
         cg(from_scipy(S), B, maxiter=4)
     res = cg(from_scipy(S), B, maxiter=4, raise_on_fail=False)
     assert not res.converged.any() and (res.residuals > 1e-3).all() and (res.iterations == 4).all()

@@ -8,6 +8,7 @@ import torch
 from torchsurf.errors import InputError
 from torchsurf.linalg import SparseMatrix, from_scipy, spmm, to_scipy
 
+pytestmark = pytest.mark.filterwarnings("ignore:Sparse CSR tensor support is in beta")
 CUDA = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 
 
@@ -16,7 +17,8 @@ def random_sparse(m, n, density=0.2, seed=0):
 
 
 def coo(indices, values, shape):
-    return torch.sparse_coo_tensor(indices, values, shape, is_coalesced=True, check_invariants=False)
+    return torch.sparse_coo_tensor(indices, values, shape, is_coalesced=True,
+                                   check_invariants=False)
 
 
 @pytest.mark.parametrize("k", [None, 1, 3])
@@ -29,8 +31,8 @@ def test_spmm_matches_scipy(k):
 
 
 def test_spmm_sums_duplicates_of_uncoalesced_input():
-    A = torch.sparse_coo_tensor([[0, 0, 1], [1, 1, 0]], [1.0, 2.0, 5.0], (2, 2), dtype=torch.float64,
-                                check_invariants=False)
+    A = torch.sparse_coo_tensor([[0, 0, 1], [1, 1, 0]], [1.0, 2.0, 5.0], (2, 2),
+                                dtype=torch.float64, check_invariants=False)
     assert not A.is_coalesced()
     Y = spmm(A, torch.tensor([1.0, 10.0], dtype=torch.float64))
     assert Y.tolist() == [30.0, 5.0]
@@ -98,8 +100,10 @@ def test_sparse_matrix_gradcheck_x_and_detached_values():
     v = A.values().clone().requires_grad_()
     M = SparseMatrix.from_coo(coo(A.indices(), v, A.shape))
     X = torch.rand(6, 2, dtype=torch.float64, requires_grad=True)
-    assert torch.autograd.gradcheck(M.matmul, (X,))
-    assert torch.autograd.gradgradcheck(M.matmul, (X,))
+    X_cols = X.detach().t().contiguous().t().requires_grad_()  # column-major: per-column kernel
+    for Xi in (X, X_cols, X[:, :1].detach().clone().requires_grad_()):
+        assert torch.autograd.gradcheck(M.matmul, (Xi,))
+        assert torch.autograd.gradgradcheck(M.matmul, (Xi,))
     assert not (M @ X.detach()).requires_grad  # values are frozen at construction
 
 
@@ -161,6 +165,7 @@ def test_products_on_cuda_match_cpu():
     torch.testing.assert_close(Y.cpu(), spmm(A, X))
     torch.testing.assert_close((SparseMatrix.from_coo(Ac) @ Xc).cpu(), spmm(A, X))
     Y.sum().backward()
-    torch.testing.assert_close(Xc.grad.cpu(), spmm(A.t().coalesce(), torch.ones(50, 3, dtype=X.dtype)))
+    ones = torch.ones(50, 3, dtype=X.dtype)
+    torch.testing.assert_close(Xc.grad.cpu(), spmm(A.t().coalesce(), ones))
     with pytest.raises(InputError, match="is on"):
         spmm(Ac, X)

@@ -1,0 +1,234 @@
+"""Direct solves of torchsurf.linalg: backends against scipy, gradients, factorization cache."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spl
+import torch
+
+from torchsurf.errors import InputError, SolverError
+from torchsurf.linalg import (cache_info, cholmod_available, clear_cache, direct, factorize,
+                              from_scipy, solve)
+from torchsurf.linalg.sparse import _transpose
+
+BACKENDS = ["superlu", "cholespy"] + (["cholmod"] if cholmod_available() else [])
+CHOLESKY = [b for b in BACKENDS if b != "superlu"]
+CHOLMOD = pytest.mark.skipif(not cholmod_available(), reason="scikit-sparse is not installed")
+
+
+@pytest.fixture(autouse=True)
+def fresh_cache():
+    clear_cache()
+    yield
+    clear_cache()
+
+
+def grid_laplacian(nx=8, shift=0.1):
+    e = np.ones(nx)
+    T = sp.diags([-e[:-1], 2 * e, -e[:-1]], [-1, 0, 1])
+    I = sp.eye(nx)
+    return (sp.kron(T, I) + sp.kron(I, T) + shift * sp.eye(nx * nx)).tocsr()
+
+
+def nonsymmetric(nx=8):
+    e = np.ones(nx)
+    return (grid_laplacian(nx) + 0.8 * sp.kron(sp.eye(nx), sp.diags([-e[:-1], e], [-1, 0]))).tocsr()
+
+
+def coo(indices, values, shape):
+    return torch.sparse_coo_tensor(indices, values, shape, is_coalesced=True,
+                                   check_invariants=False)
+
+
+def symmetric_builder(A):
+    """values(w) = (w + w^T) / 2 on A's pattern: symmetric for every w (for Cholesky gradchecks)."""
+    _, perm, _ = _transpose(A.indices(), A.shape)
+    return lambda w: coo(A.indices(), (w + w[perm]) / 2, A.shape)
+
+
+def rhs(n, k, seed=0):
+    return torch.from_numpy(np.random.default_rng(seed).standard_normal((n, k)))
+
+
+@pytest.mark.parametrize("backend", BACKENDS + ["auto"])
+def test_spd_solve_matches_scipy(backend):
+    S = grid_laplacian()
+    B = rhs(S.shape[0], 3)
+    ref = spl.spsolve(S.tocsc(), B.numpy())
+    A = from_scipy(S)
+    np.testing.assert_allclose(solve(A, B, backend=backend).numpy(), ref, rtol=1e-10, atol=1e-12)
+    x = solve(A, B[:, 0], backend=backend)
+    assert x.shape == (S.shape[0],)
+    np.testing.assert_allclose(x.numpy(), ref[:, 0], rtol=1e-10, atol=1e-12)
+
+
+def test_auto_picks_cholesky_for_spd_and_lu_otherwise():
+    assert factorize(from_scipy(grid_laplacian())).backend == ("cholmod" if cholmod_available()
+                                                               else "cholespy")
+    N = nonsymmetric()
+    f = factorize(from_scipy(N))
+    assert f.backend == "superlu"
+    B = rhs(N.shape[0], 2)
+    np.testing.assert_allclose(f.solve(B).numpy(), spl.spsolve(N.tocsc(), B.numpy()), rtol=1e-10)
+    np.testing.assert_allclose(f.solve_transpose(B).numpy(), spl.spsolve(N.T.tocsc(), B.numpy()),
+                               rtol=1e-10)
+
+
+def test_auto_falls_back_to_lu_for_symmetric_indefinite():
+    S = grid_laplacian(shift=-1.0)  # positive diagonal, but eigenvalues on both sides of 0
+    B = rhs(S.shape[0], 2)
+    f = factorize(from_scipy(S))
+    assert f.backend == "superlu"
+    assert cache_info()["factorizations"] == 2  # the failed Cholesky attempt, then LU
+    np.testing.assert_allclose(f.solve(B).numpy(), spl.spsolve(S.tocsc(), B.numpy()), rtol=1e-9)
+
+
+@pytest.mark.parametrize("backend", CHOLESKY)
+def test_cholesky_backends_reject_non_spd(backend):
+    with pytest.raises(SolverError, match="not positive definite"):
+        factorize(from_scipy(grid_laplacian(shift=-1.0)), backend=backend)
+    with pytest.raises(SolverError, match="rows 0, 1"):
+        factorize(from_scipy(sp.diags([-1.0, 0.0, 2.0])), backend=backend)
+    with pytest.raises(InputError, match="symmetric"):
+        factorize(from_scipy(nonsymmetric()), backend=backend)
+
+
+def test_singular_matrix_raises_solver_error():
+    singular = from_scipy(sp.csr_matrix(np.array([[1.0, 1.0], [1.0, 1.0]])))
+    with pytest.raises(SolverError, match="singular"):
+        solve(singular, torch.ones(2, dtype=torch.float64))
+
+
+@pytest.mark.parametrize("backend", BACKENDS + ["auto"])
+def test_gradcheck_values_and_b(backend):
+    A = from_scipy(grid_laplacian(nx=4, shift=0.5))
+    build = symmetric_builder(A)
+    w = A.values().clone().requires_grad_()
+    B = rhs(16, 2).requires_grad_()
+    assert torch.autograd.gradcheck(lambda w, B: solve(build(w), B, backend=backend), (w, B))
+    b = B[:, 0].detach().clone().requires_grad_()
+    assert torch.autograd.gradcheck(lambda b: solve(A, b, backend=backend), (b,))
+
+
+def test_gradcheck_nonsymmetric_values_and_transposed_solve():
+    A = from_scipy(nonsymmetric(nx=4))
+    v = A.values().clone().requires_grad_()
+    B = rhs(16, 2).requires_grad_()
+    assert torch.autograd.gradcheck(lambda v, B: solve(coo(A.indices(), v, A.shape), B), (v, B))
+    f = factorize(A)
+    assert torch.autograd.gradcheck(f.solve_transpose, (B,))
+    assert torch.autograd.gradcheck(f.solve, (B,))
+
+
+def test_value_gradient_matches_dense_solve():
+    S = nonsymmetric(nx=5)
+    A = from_scipy(S)
+    v = A.values().clone().requires_grad_()
+    B = rhs(25, 3)
+    (solve(coo(A.indices(), v, A.shape), B) ** 2).sum().backward()
+    dense = torch.from_numpy(S.toarray()).requires_grad_()
+    (torch.linalg.solve(dense, B) ** 2).sum().backward()
+    row, col = A.indices()
+    torch.testing.assert_close(v.grad, dense.grad[row, col], rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("backend", BACKENDS + ["auto"])
+def test_factorization_is_reused_until_values_change(backend):
+    S = grid_laplacian()
+    A = from_scipy(S)
+    v = A.values().clone().requires_grad_()
+    solve(coo(A.indices(), v, A.shape), rhs(64, 2), backend=backend).sum().backward()
+    solve(A, rhs(64, 1, seed=1), backend=backend)
+    solve(from_scipy(S), rhs(64, 1, seed=2), backend=backend)  # equal values in a new tensor
+    info = cache_info()
+    assert info["factorizations"] == 1 and info["hits"] == 2 and info["size"] == 1
+    A2 = from_scipy(grid_laplacian(shift=0.3))  # same pattern, new values
+    x = solve(A2, rhs(64, 1)[:, 0], backend=backend)
+    np.testing.assert_allclose(x.numpy(), spl.spsolve(grid_laplacian(shift=0.3).tocsc(),
+                                                      rhs(64, 1)[:, 0].numpy()), rtol=1e-10)
+    info = cache_info()
+    assert info["factorizations"] == 2 and info["patterns"] == 1
+    # CHOLMOD keeps its symbolic analysis per pattern; the others analyse every matrix.
+    assert info["analyses"] == (1 if factorize(A2, backend).backend == "cholmod" else 2)
+
+
+@CHOLMOD
+def test_cholmod_reuses_the_symbolic_analysis():
+    for shift in (0.1, 0.2, 0.3):
+        factorize(from_scipy(grid_laplacian(shift=shift)), backend="cholmod")
+    assert cache_info()["analyses"] == 1 and cache_info()["factorizations"] == 3
+
+
+def test_in_place_change_of_values_is_not_served_stale():
+    A = from_scipy(grid_laplacian())
+    b = rhs(64, 1)[:, 0]
+    x1 = solve(A, b)
+    A.values().mul_(2.0)
+    torch.testing.assert_close(solve(A, b), x1 / 2)
+    assert cache_info()["factorizations"] == 2
+
+
+def test_cache_is_bounded_and_least_recently_used(monkeypatch):
+    monkeypatch.setattr(direct, "CACHE_SIZE", 2)
+    mats = [from_scipy(grid_laplacian(shift=s)) for s in (0.1, 0.2, 0.3)]
+    b = rhs(64, 1)
+    for A in mats:
+        solve(A, b, backend="superlu")
+    assert cache_info()["size"] == 2 and cache_info()["factorizations"] == 3
+    solve(mats[2], b, backend="superlu")  # cached
+    solve(mats[0], b, backend="superlu")  # evicted: refactored
+    assert cache_info()["factorizations"] == 4 and cache_info()["hits"] == 1
+
+
+def test_float32_solve():
+    S = grid_laplacian()
+    B = rhs(64, 2)
+    for backend in BACKENDS:
+        x = solve(from_scipy(S, dtype=torch.float32), B.float(), backend=backend)
+        assert x.dtype == torch.float32
+        np.testing.assert_allclose(x.numpy(), spl.spsolve(S.tocsc(), B.numpy()), rtol=1e-4,
+                                   atol=1e-5)
+
+
+def test_bad_inputs_raise_input_error():
+    A = from_scipy(grid_laplacian())
+    B = rhs(64, 2)
+    with pytest.raises(InputError, match="square"):
+        solve(from_scipy(sp.random(4, 5, 0.5, random_state=0)), torch.ones(4, dtype=torch.float64))
+    with pytest.raises(InputError, match=r"shape \(64,\) or \(64, k\)"):
+        solve(A, rhs(63, 2))
+    with pytest.raises(InputError, match="dtype"):
+        solve(A, B.float())
+    with pytest.raises(InputError, match="sparse_coo_tensor"):
+        solve(A.to_dense(), B)
+    with pytest.raises(InputError, match="backend must be one of"):
+        solve(A, B, backend="umfpack")
+    B[5, 0] = float("inf")
+    with pytest.raises(InputError, match="B has 1 non-finite"):
+        solve(A, B)
+    with pytest.raises(InputError, match="non-finite values"):
+        solve(coo(A.indices(), A.values() * float("nan"), A.shape), rhs(64, 1))
+    with pytest.raises(InputError, match="float32 or float64"):
+        factorize(A.to(torch.bfloat16))
+
+
+@pytest.mark.skipif(cholmod_available(), reason="scikit-sparse is installed")
+def test_cholmod_backend_without_scikit_sparse_is_an_input_error():
+    with pytest.raises(InputError, match="scikit-sparse"):
+        factorize(from_scipy(grid_laplacian()), backend="cholmod")
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_cuda_solve_and_gradient(backend):
+    S = grid_laplacian()
+    A = from_scipy(S, device="cuda")
+    build = symmetric_builder(A)
+    w = A.values().clone().requires_grad_()
+    B = rhs(64, 130).cuda().requires_grad_()  # > 128 columns: cholespy's CUDA chunking
+    X = solve(build(w), B, backend=backend)
+    assert X.is_cuda
+    np.testing.assert_allclose(X.detach().cpu().numpy(), spl.spsolve(S.tocsc(), B.detach().cpu()
+                                                                      .numpy()), rtol=1e-9)
+    X.sum().backward()
+    assert w.grad.is_cuda and B.grad.is_cuda
