@@ -169,3 +169,24 @@ def test_products_on_cuda_match_cpu():
     torch.testing.assert_close(Xc.grad.cpu(), spmm(A.t().coalesce(), ones))
     with pytest.raises(InputError, match="is on"):
         spmm(Ac, X)
+
+
+def test_add_diagonal_reuses_pattern_and_differentiates():
+    from torchsurf.linalg import add_diagonal
+
+    n = 6
+    dense = torch.diag(torch.arange(1.0, n + 1, dtype=torch.float64)) + torch.diag(torch.ones(n - 1, dtype=torch.float64), 1)
+    A = dense.to_sparse()
+    d = torch.rand(n, dtype=torch.float64)
+    scale = torch.rand(n, dtype=torch.float64)
+    out = add_diagonal(A, d, scale)
+    assert torch.equal(out.indices(), A.indices())
+    assert torch.allclose(out.to_dense(), scale[:, None] * dense + torch.diag(d))
+    # a pattern without the full diagonal is merged
+    B = torch.diag(torch.ones(n - 1, dtype=torch.float64), 1).to_sparse()
+    assert torch.allclose(add_diagonal(B, 2.0).to_dense(), B.to_dense() + 2 * torch.eye(n, dtype=torch.float64))
+    vals = A.values().clone().requires_grad_()
+    dd = d.clone().requires_grad_()
+    ss = scale.clone().requires_grad_()
+    f = lambda v, x, s: add_diagonal(torch.sparse_coo_tensor(A.indices(), v, A.shape, is_coalesced=True), x, s).values()
+    assert torch.autograd.gradcheck(f, (vals, dd, ss))

@@ -10,7 +10,7 @@ from pathlib import Path
 import torch
 
 from .atomic import atomic_path
-from .linalg import solve
+from .linalg import add_diagonal, solve
 from .loop import Scheme, run
 from .ops import angle_defect, gaussian_curvature, mean_curvature, stiffness_and_mass, vertex_normals
 from .ops.geometry import mean_edge_length
@@ -52,11 +52,8 @@ class ImplicitFairing(Scheme):
     def step(self, state, active):
         v = state["verts"]
         c, a, _, _ = self._area_centroid(v)
-        # (M + tau C) as one block-diagonal SPD matrix: scale C's rows by tau, add M on the diagonal.
-        rows, cols = c.indices()
-        values = self.tau[rows] * c.values() + torch.where(rows == cols, a[rows], torch.zeros_like(a[rows]))
-        system = torch.sparse_coo_tensor(c.indices(), values, c.shape, is_coalesced=True, check_invariants=False)
-        new = solve(system, a[:, None] * v)
+        # (M + tau C): one block-diagonal SPD system for the whole batch, tau per mesh.
+        new = solve(add_diagonal(c, a, self.tau), a[:, None] * v)
         _, _, area, centroid = self._area_centroid(new)
         scale = torch.sqrt(self.area0 / area)
         return {"verts": (new - centroid[self.owner]) * scale[self.owner, None] + self.centroid0[self.owner]}

@@ -306,3 +306,30 @@ def from_scipy(S, dtype: torch.dtype = torch.float64, device=None) -> torch.Tens
     values = torch.from_numpy(S.data).to(dtype)
     return torch.sparse_coo_tensor(indices, values, S.shape, device=device,
                                    is_coalesced=True, check_invariants=False)
+
+
+def add_diagonal(A: torch.Tensor, d: torch.Tensor | float, scale: torch.Tensor | float = 1.0) -> torch.Tensor:
+    """``scale * A + diag(d)`` as a coalesced COO, differentiable in ``A.values()``, ``d`` and ``scale``.
+
+    Args:
+        A: square sparse COO (n, n).
+        d: (n,) diagonal to add, or a scalar (``d * I``).
+        scale: scalar or (n,) per-row factor applied to ``A`` first (e.g. a per-mesh time step).
+
+    When ``A`` already stores every diagonal entry (all torchsurf Laplacians do) the pattern is
+    reused and nothing is re-sorted; otherwise the diagonal is merged with one coalesce.
+    """
+    A = check_coo(A, square=True)
+    n = A.shape[0]
+    rows, cols = A.indices()
+    d = torch.as_tensor(d, dtype=A.dtype, device=A.device).expand(n)
+    scale = torch.as_tensor(scale, dtype=A.dtype, device=A.device)
+    values = A.values() * (scale[rows] if scale.dim() == 1 else scale)
+    on_diag = torch.nonzero(rows == cols).reshape(-1)
+    if on_diag.numel() == n:  # coalesced order: the k-th diagonal entry is row k
+        values = values.index_add(0, on_diag, d)
+        return torch.sparse_coo_tensor(A.indices(), values, A.shape, is_coalesced=True, check_invariants=False)
+    ar = torch.arange(n, device=A.device)
+    merged = torch.sparse_coo_tensor(torch.cat([A.indices(), torch.stack([ar, ar])], 1),
+                                     torch.cat([values, d]), A.shape)
+    return merged.coalesce()
