@@ -7,8 +7,9 @@ a :class:`RunResult` with a :class:`History`.
 """
 
 from .callbacks import Callback, CheckpointCallback, LogCallback
-from .runner import (CONVERGED, MAX_ITER, STOPPED, TIME_BUDGET, Checkpoint, History, RunResult, Runner,
-                     StepInfo, StopReason, load_checkpoint, run, save_checkpoint)
+from .checkpoint import load_checkpoint, save_checkpoint
+from .records import CONVERGED, MAX_ITER, STOPPED, TIME_BUDGET, Checkpoint, History, RunResult, StepInfo, StopReason
+from .runner import Runner, run
 from .scheme import ItemIndex, Scheme, State, item_norm, item_sum, relative_change
 
 __all__ = [

@@ -23,7 +23,8 @@ from typing import List, Optional, Sequence, Tuple, Union
 import torch
 
 from ..errors import InputError
-from .runner import RunResult, StepInfo, save_checkpoint, _scheme_name
+from .checkpoint import _scheme_name, save_checkpoint
+from .records import RunResult, StepInfo
 from .scheme import Scheme, State
 
 

@@ -82,15 +82,20 @@ def symmetric_vertex_pattern(topo: Topology) -> Pattern:
     return _cached(topo, "symmetric_vertex_pattern", make)
 
 
+def _face_xyz_and_vertex(topo: Topology) -> tuple[torch.Tensor, torch.Tensor]:
+    """Row ``3f + x`` and vertex ``faces[f, c]`` of every ``(f, c, x)``, flattened."""
+    f = topo.faces
+    nf = f.shape[0]
+    face_xyz = (3 * torch.arange(nf, device=f.device)[:, None, None]
+                + torch.arange(3, device=f.device)[None, None, :]).expand(nf, 3, 3)
+    return face_xyz.reshape(-1), f[:, :, None].expand(nf, 3, 3).reshape(-1)
+
+
 def gradient_pattern(topo: Topology) -> Pattern:
     """(3F, V) pattern of the per-face gradient; source layout ``(F, 3 corners, 3 xyz)`` flattened."""
     def make():
-        f = topo.faces
-        nf = f.shape[0]
-        rows = (3 * torch.arange(nf, device=f.device)[:, None, None]
-                + torch.arange(3, device=f.device)[None, None, :]).expand(nf, 3, 3)
-        cols = f[:, :, None].expand(nf, 3, 3)
-        return _pattern(rows.reshape(-1), cols.reshape(-1), (3 * nf, topo.n_verts))
+        face_xyz, vertex = _face_xyz_and_vertex(topo)
+        return _pattern(face_xyz, vertex, (3 * topo.faces.shape[0], topo.n_verts))
 
     return _cached(topo, "gradient_pattern", make)
 
@@ -98,12 +103,8 @@ def gradient_pattern(topo: Topology) -> Pattern:
 def divergence_pattern(topo: Topology) -> Pattern:
     """(V, 3F) pattern, the transpose of :func:`gradient_pattern`; same source layout."""
     def make():
-        f = topo.faces
-        nf = f.shape[0]
-        cols = (3 * torch.arange(nf, device=f.device)[:, None, None]
-                + torch.arange(3, device=f.device)[None, None, :]).expand(nf, 3, 3)
-        rows = f[:, :, None].expand(nf, 3, 3)
-        return _pattern(rows.reshape(-1), cols.reshape(-1), (topo.n_verts, 3 * nf))
+        face_xyz, vertex = _face_xyz_and_vertex(topo)
+        return _pattern(vertex, face_xyz, (topo.n_verts, 3 * topo.faces.shape[0]))
 
     return _cached(topo, "divergence_pattern", make)
 

@@ -37,18 +37,6 @@ def _stiffness(topo, w: torch.Tensor) -> torch.Tensor:
     return symmetric_vertex_pattern(topo).build(torch.cat([deg, -w]))
 
 
-def _stiffness(topo, w: torch.Tensor) -> torch.Tensor:
-    """(V, V) ``D - W`` from symmetric edge weights ``w`` (E,)."""
-    deg = w.new_zeros(topo.n_verts).index_add(0, topo.edges[:, 0], w).index_add(0, topo.edges[:, 1], w)
-    return symmetric_vertex_pattern(topo).build(torch.cat([deg, -w]))
-
-
-def _edge_sum(topo, per_corner: torch.Tensor) -> torch.Tensor:
-    """(E,) sum of (3, F) corner values over the edges opposite the corners."""
-    return per_corner.new_zeros(topo.n_edges).index_add(0, transposed_face_edges(topo).reshape(-1),
-                                                        per_corner.reshape(-1))
-
-
 def mean_value_halfedge_weights(meshes: Meshes) -> torch.Tensor:
     """(2E,) Floater mean-value weights ``(tan(g/2) + tan(d/2)) / l_ij`` per half-edge slot
     (``2e``: ``edges[e,0] -> edges[e,1]``); ``g, d`` are the angles at the origin in the two
