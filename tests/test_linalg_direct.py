@@ -9,7 +9,7 @@ import torch
 from torchsurf.errors import InputError, SolverError
 from torchsurf.linalg import (cache_info, cholmod_available, clear_cache, direct, factorize,
                               from_scipy, solve)
-from torchsurf.linalg.sparse import _transpose
+from torchsurf.linalg.pattern import SparsityPattern
 
 BACKENDS = ["superlu", "cholespy"] + (["cholmod"] if cholmod_available() else [])
 CHOLESKY = [b for b in BACKENDS if b != "superlu"]
@@ -42,7 +42,7 @@ def coo(indices, values, shape):
 
 def symmetric_builder(A):
     """values(w) = (w + w^T) / 2 on A's pattern: symmetric for every w (for Cholesky gradchecks)."""
-    _, perm, _ = _transpose(A.indices(), A.shape)
+    _, perm = SparsityPattern(A.indices(), A.shape).transpose
     return lambda w: coo(A.indices(), (w + w[perm]) / 2, A.shape)
 
 

@@ -190,3 +190,24 @@ def test_add_diagonal_reuses_pattern_and_differentiates():
     ss = scale.clone().requires_grad_()
     f = lambda v, x, s: add_diagonal(torch.sparse_coo_tensor(A.indices(), v, A.shape, is_coalesced=True), x, s).values()
     assert torch.autograd.gradcheck(f, (vals, dd, ss))
+
+
+def test_pattern_built_coo_gradients_and_cached_index_data():
+    from torchsurf.linalg import spmm
+    from torchsurf.linalg.pattern import SparsityPattern, pattern_of
+
+    dense = torch.tensor([[2.0, 1, 0], [0, 3, 4], [5, 0, 6]], dtype=torch.float64)
+    plain = dense.to_sparse()
+    pattern = SparsityPattern(plain.indices(), plain.shape)
+    v = plain.values().clone().requires_grad_()
+    A = pattern.coo(v)
+    assert pattern_of(A) is pattern and pattern_of(plain) is not pattern
+    W = torch.rand(3, 3, dtype=torch.float64)
+    (A.to_dense() * W).sum().backward()  # dense gradient path
+    rows, cols = plain.indices()
+    assert torch.equal(v.grad, W[rows, cols])
+    X = torch.rand(3, 2, dtype=torch.float64)
+    assert torch.autograd.gradcheck(lambda val, x: spmm(pattern.coo(val), x), (v.detach().requires_grad_(), X.requires_grad_()))
+    assert pattern.transpose is pattern.transpose and pattern.csr_index is pattern.csr_index
+    t_pattern, perm = pattern.transpose
+    assert torch.equal(torch.sparse_coo_tensor(t_pattern.indices, plain.values()[perm], (3, 3)).to_dense(), dense.T)

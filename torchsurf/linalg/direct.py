@@ -32,7 +32,8 @@ import torch
 from torch.autograd.function import once_differentiable
 
 from ..errors import InputError, SolverError, format_indices
-from .sparse import _transpose, check_coo, check_dense, check_finite, edge_dot
+from .pattern import SparsityPattern
+from .sparse import check_coo, check_dense, check_finite, edge_dot
 
 BACKENDS = ("auto", "cholmod", "cholespy", "superlu")
 CACHE_SIZE = 4
@@ -73,8 +74,8 @@ class _Pattern:
     def __init__(self, indices: torch.Tensor, n: int):
         self.indices = indices.clone()
         self.n = n
-        t_indices, self.perm, _ = _transpose(indices, (n, n))
-        self.symmetric = torch.equal(t_indices, indices)
+        t_pattern, self.perm = SparsityPattern(indices, (n, n)).transpose
+        self.symmetric = torch.equal(t_pattern.indices, indices)
         self.diag = (indices[0] == indices[1]).nonzero()[:, 0]
         self.symbolic = None  # CHOLMOD analysis, made by the first cholmod factorization
 

@@ -9,13 +9,13 @@ dense (n, n) matrix.
 
 from __future__ import annotations
 
-import warnings
 
 import numpy as np
 import scipy.sparse
 import torch
 
 from ..errors import InputError
+from .pattern import SparsityPattern, pattern_of
 
 _INT32_MAX = 2**31 - 1
 
@@ -82,24 +82,6 @@ def check_finite(X: torch.Tensor, name: str) -> None:
         raise InputError(f"{name} has {int(bad.sum())} non-finite entries (first at {first})")
 
 
-def _csr(indices: torch.Tensor, values: torch.Tensor, shape) -> torch.Tensor:
-    """CSR tensor of a coalesced COO pattern; int32 indices unless the sizes need int64."""
-    m, n = shape
-    small = max(m, n, values.numel()) <= _INT32_MAX
-    crow = torch._convert_indices_from_coo_to_csr(indices[0], m, out_int32=small)
-    col = indices[1].to(torch.int32 if small else torch.int64)
-    with warnings.catch_warnings():  # torch flags sparse CSR as "beta" on first use
-        warnings.simplefilter("ignore", UserWarning)
-        return torch.sparse_csr_tensor(crow, col, values, (m, n), check_invariants=False)
-
-
-def _transpose(indices: torch.Tensor, shape):
-    """Indices of A^T in coalesced order and the permutation taking A's values to them."""
-    # A coalesced COO is row-major sorted, so a stable sort by column gives A^T's row-major order.
-    perm = torch.argsort(indices[1], stable=True)
-    return indices[:, perm].flip(0), perm, (shape[1], shape[0])
-
-
 def edge_dot(U: torch.Tensor, V: torch.Tensor, row: torch.Tensor, col: torch.Tensor):
     """``(U[row] * V[col]).sum(-1)`` for U (m, k), V (n, k): one number per stored entry."""
     ones = torch.ones(U.shape[1], dtype=U.dtype, device=U.device)
@@ -121,25 +103,26 @@ def _csr_mm(csr: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
 
 
 class _SpMM(torch.autograd.Function):
-    """Y = A X with A given by (indices, values); differentiable w.r.t. values and X."""
+    """Y = A X with A given by (pattern, values); differentiable w.r.t. values and X."""
 
     @staticmethod
-    def forward(ctx, indices, values, X, shape):
-        ctx.save_for_backward(indices, values, X)
-        ctx.shape = shape
-        return _csr_mm(_csr(indices, values, shape), X)
+    def forward(ctx, values, X, pattern):
+        ctx.save_for_backward(values, X)
+        ctx.pattern = pattern
+        return _csr_mm(pattern.csr(values), X)
 
     @staticmethod
     def backward(ctx, G):
-        indices, values, X = ctx.saved_tensors
+        values, X = ctx.saved_tensors
+        pattern = ctx.pattern
         grad_values = grad_X = None
-        if ctx.needs_input_grad[1]:
+        if ctx.needs_input_grad[0]:
             # dL/dA_ij = G_i . X_j, only at stored entries.
-            grad_values = edge_dot(G, X, indices[0], indices[1])
-        if ctx.needs_input_grad[2]:
-            t_indices, perm, t_shape = _transpose(indices, ctx.shape)
-            grad_X = _SpMM.apply(t_indices, values[perm], G, t_shape)
-        return None, grad_values, grad_X, None
+            grad_values = edge_dot(G, X, pattern.indices[0], pattern.indices[1])
+        if ctx.needs_input_grad[1]:
+            t_pattern, perm = pattern.transpose
+            grad_X = _SpMM.apply(values[perm], G, t_pattern)
+        return grad_values, grad_X, None
 
 
 def spmm(A: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
@@ -154,14 +137,16 @@ def spmm(A: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
 
     The gradient w.r.t. the values is ``(G[row] * X[col]).sum(-1)`` (one entry per stored
     value) and flows back through ``A.values()`` to whatever built them; the gradient w.r.t.
-    ``X`` is ``A^T G``. Both are themselves differentiable (double backward works). For many
-    products with fixed values, :class:`SparseMatrix` skips the per-call CSR conversion.
+    ``X`` is ``A^T G``. Both are themselves differentiable (double backward works). Operators
+    built on a cached :class:`~torchsurf.linalg.pattern.SparsityPattern` (all torchsurf mesh
+    operators) reuse its CSR indices and transpose. For many products with fixed values,
+    :class:`SparseMatrix` skips even the per-call CSR assembly.
     """
     A = check_coo(A)
     check_dense(X, A.shape[1], A)
     check_finite(X, "X")
     X2 = X.unsqueeze(1) if X.dim() == 1 else X
-    Y = _SpMM.apply(A.indices(), A.values(), X2, tuple(A.shape))
+    Y = _SpMM.apply(A.values(), X2, pattern_of(A))
     return Y.squeeze(1) if X.dim() == 1 else Y
 
 
@@ -197,7 +182,7 @@ class SparseMatrix:
     def from_coo(cls, A: torch.Tensor) -> "SparseMatrix":
         """Prepare a sparse COO matrix (m, n); duplicates are summed."""
         A = check_coo(A)
-        return cls(_csr(A.indices(), A.values().detach(), A.shape))
+        return cls(pattern_of(A).csr(A.values().detach()))
 
     @classmethod
     def from_csr(cls, A: torch.Tensor) -> "SparseMatrix":
@@ -241,8 +226,8 @@ class SparseMatrix:
         """The transposed matrix (n, m), built once and cached (its own transpose is ``self``)."""
         if self._t is None:
             A = self.to_coo()
-            t_indices, perm, t_shape = _transpose(A.indices(), A.shape)
-            self._t = SparseMatrix(_csr(t_indices, A.values()[perm], t_shape))
+            t_pattern, perm = SparsityPattern(A.indices(), A.shape).transpose
+            self._t = SparseMatrix(t_pattern.csr(A.values()[perm]))
             self._t._t = self
         return self._t
 
@@ -327,8 +312,7 @@ def add_diagonal(A: torch.Tensor, d: torch.Tensor | float, scale: torch.Tensor |
     values = A.values() * (scale[rows] if scale.dim() == 1 else scale)
     on_diag = torch.nonzero(rows == cols).reshape(-1)
     if on_diag.numel() == n:  # coalesced order: the k-th diagonal entry is row k
-        values = values.index_add(0, on_diag, d)
-        return torch.sparse_coo_tensor(A.indices(), values, A.shape, is_coalesced=True, check_invariants=False)
+        return pattern_of(A).coo(values.index_add(0, on_diag, d))
     ar = torch.arange(n, device=A.device)
     merged = torch.sparse_coo_tensor(torch.cat([A.indices(), torch.stack([ar, ar])], 1),
                                      torch.cat([values, d]), A.shape)

@@ -11,26 +11,29 @@ from dataclasses import dataclass
 
 import torch
 
+from ..linalg.pattern import SparsityPattern
 from ..structures.topology import Topology
 
 
 @dataclass(frozen=True)
 class Pattern:
-    """Coalesced sparsity pattern of an (m, n) matrix whose values are ``source[perm]``."""
+    """Sparsity pattern of an operator whose values are ``source[perm]``."""
 
-    indices: torch.Tensor  # (2, nnz) long, row-major sorted
+    sparsity: SparsityPattern
     perm: torch.Tensor  # (nnz,) long into the source value vector
-    shape: tuple[int, int]
+
+    @property
+    def indices(self) -> torch.Tensor:
+        return self.sparsity.indices
 
     def build(self, source: torch.Tensor) -> torch.Tensor:
         """Coalesced COO tensor with values ``source[perm]`` (autograd flows into ``source``)."""
-        return torch.sparse_coo_tensor(self.indices, source[self.perm], self.shape, is_coalesced=True,
-                                       check_invariants=False)
+        return self.sparsity.coo(source[self.perm])
 
 
 def _pattern(rows: torch.Tensor, cols: torch.Tensor, shape: tuple[int, int]) -> Pattern:
     perm = torch.argsort(rows * shape[1] + cols)
-    return Pattern(torch.stack([rows[perm], cols[perm]]), perm, shape)
+    return Pattern(SparsityPattern(torch.stack([rows[perm], cols[perm]]), shape), perm)
 
 
 def _cached(topo: Topology, name: str, make):
@@ -77,7 +80,7 @@ def symmetric_vertex_pattern(topo: Topology) -> Pattern:
         p = vertex_pattern(topo)
         n = topo.n_verts
         perm = torch.where(p.perm < n, p.perm, n + (p.perm - n) // 2)
-        return Pattern(p.indices, perm, p.shape)
+        return Pattern(p.sparsity, perm)
 
     return _cached(topo, "symmetric_vertex_pattern", make)
 
@@ -125,5 +128,4 @@ def diagonal(values: torch.Tensor) -> torch.Tensor:
     """(n, n) coalesced sparse diagonal matrix from ``values`` (n,)."""
     n = values.shape[0]
     ar = torch.arange(n, device=values.device)
-    return torch.sparse_coo_tensor(torch.stack([ar, ar]), values, (n, n), is_coalesced=True,
-                                   check_invariants=False)
+    return SparsityPattern(torch.stack([ar, ar]), (n, n)).coo(values)
