@@ -45,14 +45,23 @@ class Topology:
     # ---- edges ---------------------------------------------------------------------------
     @cached_property
     def _edge_unique(self):
+        """One stable sort of the 3F corner-edge keys gives edges, inverse, counts and the
+        corner order grouped by edge (lower face first), from which ``edge_faces`` follows."""
         f = self.faces
-        i = f[:, NEXT.to(f.device)]  # (F,3): origin of the edge opposite corner c
+        i = f[:, NEXT.to(f.device)]  # (F,3): ends of the edge opposite corner c
         j = f[:, PREV.to(f.device)]
-        lo, hi = torch.minimum(i, j), torch.maximum(i, j)
-        key = (lo * self.n_verts + hi).reshape(-1)
-        uniq, inverse, counts = torch.unique(key, return_inverse=True, return_counts=True)
+        key = (torch.minimum(i, j) * self.n_verts + torch.maximum(i, j)).reshape(-1)
+        sorted_key, order = torch.sort(key, stable=True)
+        first = torch.ones_like(sorted_key, dtype=torch.bool)
+        first[1:] = sorted_key[1:] != sorted_key[:-1]
+        edge_of_sorted = torch.cumsum(first, 0) - 1
+        inverse = torch.empty_like(edge_of_sorted)
+        inverse[order] = edge_of_sorted
+        uniq = sorted_key[first]
+        start = torch.nonzero(first).reshape(-1)
+        counts = torch.diff(start, append=start.new_tensor([key.numel()]))
         edges = torch.stack([uniq // self.n_verts, uniq % self.n_verts], dim=1)
-        return edges, inverse.reshape(-1, 3), counts
+        return edges, inverse.reshape(-1, 3), counts, order, start
 
     @cached_property
     def edges(self) -> torch.Tensor:
@@ -79,13 +88,11 @@ class Topology:
 
         Only the first two incidences are kept; non-manifold edges are rejected by validation.
         """
-        fe = self.face_edges.reshape(-1)
-        order = torch.argsort(fe, stable=True)
+        _, _, counts, order, start = self._edge_unique
         face_of = order // 3
-        start = torch.cumsum(self.edge_face_count, 0) - self.edge_face_count
-        out = torch.full((self.n_edges, 2), -1, dtype=torch.long, device=fe.device)
+        out = torch.full((self.n_edges, 2), -1, dtype=torch.long, device=self.device)
         out[:, 0] = face_of[start]
-        two = self.edge_face_count >= 2
+        two = counts >= 2
         out[two, 1] = face_of[start[two] + 1]
         return out
 
