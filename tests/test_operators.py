@@ -263,3 +263,17 @@ def test_stiffness_and_mass_one_pass_equals_separate():
     c, a = stiffness_and_mass(m, "voronoi")
     assert torch.equal(c.values(), cotmatrix(m).values()) and torch.equal(c.indices(), cotmatrix(m).indices())
     assert torch.equal(a, vertex_areas(m, "voronoi"))
+
+
+def test_vertex_pattern_is_coalesced_order():
+    from torchsurf.ops.assembly import vertex_pattern
+
+    for m in (bumpy(), Meshes([icosphere(1)[0], torus(6, 4)[0]], [icosphere(1)[1], torus(6, 4)[1]])):
+        p = vertex_pattern(m.topology)
+        n, e = m.topology.n_verts, m.topology.edges
+        rows = torch.cat([torch.arange(n), e.reshape(-1)])
+        cols = torch.cat([torch.arange(n), e.flip(1).reshape(-1)])
+        ref = torch.sparse_coo_tensor(torch.stack([rows, cols]), torch.arange(rows.numel(), dtype=torch.float64),
+                                      (n, n)).coalesce()
+        assert torch.equal(p.indices, ref.indices())
+        assert torch.equal(p.perm, ref.values().long())  # each entry reads its own source slot

@@ -60,15 +60,34 @@ def vertex_pattern(topo: Topology) -> Pattern:
     """(V, V) pattern of diagonal + both half-edges of every edge.
 
     Source layout: ``V`` diagonal values, then the ``2E`` half-edge slots (slot ``2e`` is entry
-    ``(edges[e,0], edges[e,1])``, slot ``2e+1`` the transposed entry).
+    ``(edges[e,0], edges[e,1])``, slot ``2e+1`` the transposed entry). Built by counting, not by
+    sorting all ``V + 2E`` keys: row ``r`` holds its lower entries, the diagonal, then its upper
+    entries; the sorted edge list already orders the upper ones.
     """
     def make():
-        n = topo.n_verts
-        ar = torch.arange(n, device=topo.device)
-        e = topo.edges
-        rows = torch.cat([ar, e.reshape(-1)])
-        cols = torch.cat([ar, e.flip(1).reshape(-1)])
-        return _pattern(rows, cols, (n, n))
+        n, dev = topo.n_verts, topo.device
+        lo, hi = topo.edges[:, 0], topo.edges[:, 1]
+        n_edges = lo.numel()
+        ar_e = torch.arange(n_edges, device=dev)
+        ar_v = torch.arange(n, device=dev)
+        n_up = torch.bincount(lo, minlength=n)
+        n_lo = torch.bincount(hi, minlength=n)
+        row_start = torch.cumsum(n_up + n_lo + 1, 0) - (n_up + n_lo + 1)
+        up_start = torch.cumsum(n_up, 0) - n_up
+        pos_up = row_start[lo] + n_lo[lo] + 1 + (ar_e - up_start[lo])
+        by_hi = torch.argsort(hi, stable=True)  # lower entries of row hi, ordered by lo
+        rank_lo = torch.empty_like(ar_e)
+        rank_lo[by_hi] = ar_e - (torch.cumsum(n_lo, 0) - n_lo)[hi[by_hi]]
+        pos_lo = row_start[hi] + rank_lo
+        pos_diag = row_start + n_lo
+        nnz = n + 2 * n_edges
+        rows = torch.empty(nnz, dtype=torch.long, device=dev)
+        cols = torch.empty_like(rows)
+        perm = torch.empty_like(rows)
+        for pos, r, c, src in ((pos_diag, ar_v, ar_v, ar_v), (pos_up, lo, hi, n + 2 * ar_e),
+                               (pos_lo, hi, lo, n + 2 * ar_e + 1)):
+            rows[pos], cols[pos], perm[pos] = r, c, src
+        return Pattern(SparsityPattern(torch.stack([rows, cols]), (n, n)), perm)
 
     return _cached(topo, "vertex_pattern", make)
 
