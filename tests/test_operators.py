@@ -277,3 +277,17 @@ def test_vertex_pattern_is_coalesced_order():
                                       (n, n)).coalesce()
         assert torch.equal(p.indices, ref.indices())
         assert torch.equal(p.perm, ref.values().long())  # each entry reads its own source slot
+
+
+def test_obtuse_fraction_per_mesh():
+    from torchsurf.ops import obtuse_fraction
+
+    acute = torch.tensor([[0.0, 0, 0], [1, 0, 0], [0.5, 0.8, 0]], dtype=torch.float64)
+    obtuse = torch.tensor([[0.0, 0, 0], [1, 0, 0], [0.5, 0.1, 0]], dtype=torch.float64)
+    tri = torch.tensor([[0, 1, 2]])
+    two = torch.cat([acute, obtuse + torch.tensor([0.0, 0, 1], dtype=torch.float64)])
+    m = Meshes([acute, two], [tri, torch.tensor([[0, 1, 2], [3, 4, 5]])])
+    assert obtuse_fraction(m).tolist() == [0.0, 0.5]
+    # clamping removes exactly the negative cot weights
+    w = cotan_edge_weights(m)
+    assert (w < 0).any() and torch.equal(cotan_edge_weights(m, clamp_negative=True), w.clamp(min=0))

@@ -104,3 +104,12 @@ def mean_edge_length(verts: torch.Tensor, topo: Topology, edge_batch: torch.Tens
         return length.mean().reshape(1)
     total = length.new_zeros(n_meshes).index_add(0, edge_batch, length)
     return total / torch.bincount(edge_batch, minlength=n_meshes).clamp(min=1)
+
+
+def obtuse_fraction(meshes) -> torch.Tensor:
+    """(B,) fraction of each mesh's faces with an obtuse angle: where cotangent weights can go
+    negative and the Laplacian stops being an M-matrix (spec pitfall 1)."""
+    obtuse = (corner_cotangents(meshes.verts_packed(), meshes.faces_packed()) < 0).any(1)
+    n = len(meshes)
+    count = torch.zeros(n, dtype=torch.float64, device=obtuse.device).index_add(0, meshes.face_batch, obtuse.double())
+    return count / meshes.num_faces_per_mesh().to(count)
