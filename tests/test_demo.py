@@ -24,3 +24,38 @@ def test_demo_end_to_end(tmp_path):
         run_demo(out, quiet=True)
     assert (out / "report.json").read_bytes() == before
     assert not math.isnan(report["sphere_gaussian_curvature"]["max"])
+
+
+def test_config_file_matches_defaults_and_is_validated(tmp_path):
+    from pathlib import Path
+
+    from torchsurf.demo import DEFAULT_CONFIG, load_config
+
+    shipped = Path(__file__).resolve().parents[1] / "configs" / "demo.toml"
+    assert load_config(shipped) == DEFAULT_CONFIG
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[fairing]\ntua = 1.0\n")
+    with pytest.raises(InputError, match="unknown key fairing.tua"):
+        load_config(bad)
+    bad.write_text("[fairing]\ntau = 'big'\n")
+    with pytest.raises(InputError, match="fairing.tau must be float"):
+        load_config(bad)
+    bad.write_text("[fairing\n")
+    with pytest.raises(InputError, match="invalid TOML"):
+        load_config(bad)
+
+
+def test_cli_demo_with_config(tmp_path):
+    import subprocess
+    import sys
+
+    cfg = tmp_path / "small.toml"
+    cfg.write_text("[fairing]\nsubdivisions = [2, 3]\nnoise = [0.2, 0.4]\nmax_iter = 40\n")
+    r = subprocess.run([sys.executable, "-m", "torchsurf", "demo", "--out", str(tmp_path / "o"), "--config", str(cfg),
+                        "--quiet"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    report = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert len(report["fairing"]["iterations"]) == 2
+    r = subprocess.run([sys.executable, "-m", "torchsurf", "demo", "--out", str(tmp_path / "o"), "--quiet"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "exists" in r.stderr and len(r.stderr.strip().splitlines()) == 1

@@ -38,7 +38,7 @@ def _info(args) -> int:
 def _demo(args) -> int:
     from .demo import run_demo
 
-    run_demo(args.out, overwrite=args.overwrite, quiet=args.quiet)
+    run_demo(args.out, config=args.config, overwrite=args.overwrite, quiet=args.quiet)
     return 0
 
 
@@ -54,6 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     info.set_defaults(func=_info)
     demo = sub.add_parser("demo", help="operators, curvature and implicit smoothing on built-in meshes")
     demo.add_argument("--out", default="torchsurf-demo", help="output folder (default: torchsurf-demo)")
+    demo.add_argument("--config", default=None, help="TOML file overriding the defaults (see configs/demo.toml)")
     demo.add_argument("--overwrite", action="store_true", help="replace earlier demo outputs")
     demo.add_argument("--quiet", action="store_true", help="no progress bars")
     demo.set_defaults(func=_demo)
