@@ -1,4 +1,6 @@
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -23,3 +25,8 @@ def two_tetrahedra_sharing_vertex():
     tet = torch.tensor([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
     other = torch.tensor([[0, 5, 4], [0, 4, 6], [0, 6, 5], [4, 5, 6]])
     return v, torch.cat([tet, other])
+
+
+def run_cli(*args):
+    """Run ``python -m torchsurf ARGS``; returns the completed process (text output)."""
+    return subprocess.run([sys.executable, "-m", "torchsurf", *map(str, args)], capture_output=True, text=True)

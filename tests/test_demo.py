@@ -3,6 +3,7 @@ import math
 
 import pytest
 
+from conftest import run_cli
 from torchsurf.demo import run_demo
 from torchsurf.errors import InputError
 
@@ -46,16 +47,11 @@ def test_config_file_matches_defaults_and_is_validated(tmp_path):
 
 
 def test_cli_demo_with_config(tmp_path):
-    import subprocess
-    import sys
-
     cfg = tmp_path / "small.toml"
     cfg.write_text("[fairing]\nsubdivisions = [2, 3]\nnoise = [0.2, 0.4]\nmax_iter = 40\n")
-    r = subprocess.run([sys.executable, "-m", "torchsurf", "demo", "--out", str(tmp_path / "o"), "--config", str(cfg),
-                        "--quiet"], capture_output=True, text=True)
+    r = run_cli("demo", "--out", tmp_path / "o", "--config", cfg, "--quiet")
     assert r.returncode == 0, r.stderr
     report = json.loads((tmp_path / "o" / "report.json").read_text())
     assert len(report["fairing"]["iterations"]) == 2
-    r = subprocess.run([sys.executable, "-m", "torchsurf", "demo", "--out", str(tmp_path / "o"), "--quiet"],
-                       capture_output=True, text=True)
+    r = run_cli("demo", "--out", tmp_path / "o", "--quiet")
     assert r.returncode == 2 and "exists" in r.stderr and len(r.stderr.strip().splitlines()) == 1

@@ -1,12 +1,9 @@
 """Every kind of bad input gets a typed error naming the problem and where it is."""
 
-import subprocess
-import sys
-
 import pytest
 import torch
 
-from conftest import two_tetrahedra_sharing_vertex
+from conftest import run_cli, two_tetrahedra_sharing_vertex
 from torchsurf.errors import MeshError, MeshFileError, TorchsurfError
 from torchsurf.structures import Meshes, grid, icosphere, read_mesh
 
@@ -180,16 +177,12 @@ def test_point_cloud_ply_is_not_a_mesh(tmp_path):
 
 
 # ---- CLI -------------------------------------------------------------------------------
-def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "torchsurf", *map(str, args)], capture_output=True, text=True)
-
-
 def test_cli_info_json(tmp_path):
     import json
 
     p = tmp_path / "s.obj"
     Meshes(*icosphere(2)).save(p)
-    r = _cli("info", p, "--json")
+    r = run_cli("info", p, "--json")
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["faces"] == 320 and s["euler_characteristic"] == 2 and s["genus"] == 0 and s["closed"]
@@ -202,7 +195,7 @@ def test_cli_info_json(tmp_path):
 def test_cli_bad_input_exit_2_one_line(tmp_path, content, needle):
     p = tmp_path / "bad.obj"
     p.write_text(content)
-    r = _cli("info", p)
+    r = run_cli("info", p)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0] and "Traceback" not in r.stderr
@@ -212,7 +205,7 @@ def test_cli_invalid_mesh_reports_and_exits_2(tmp_path):
     v, f = two_tetrahedra_sharing_vertex()
     p = tmp_path / "bowtie.obj"
     Meshes(v, f, validate=False).save(p)
-    r = _cli("info", p)
+    r = run_cli("info", p)
     assert r.returncode == 2 and "non-manifold vertices" in r.stdout
     assert len(r.stderr.strip().splitlines()) == 1
-    assert _cli("info", p, "--allow", "non_manifold_vertices").returncode == 0
+    assert run_cli("info", p, "--allow", "non_manifold_vertices").returncode == 0
