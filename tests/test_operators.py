@@ -291,3 +291,15 @@ def test_obtuse_fraction_per_mesh():
     # clamping removes exactly the negative cot weights
     w = cotan_edge_weights(m)
     assert (w < 0).any() and torch.equal(cotan_edge_weights(m, clamp_negative=True), w.clamp(min=0))
+
+
+def test_bad_operator_inputs_are_typed_errors():
+    v, f = icosphere(1)
+    with pytest.raises(InputError, match="cotmatrix takes a torchsurf Meshes batch, got tuple"):
+        cotmatrix((v, f))
+    with pytest.raises(InputError, match=r"face_normals: verts must be a floating \(V, 3\)"):
+        face_normals(v[:, :2], f)
+    with pytest.raises(InputError, match="face_areas: faces must be an integer"):
+        face_areas(v, f.double())
+    with pytest.raises(InputError, match=r"vertex_normals: faces index vertices outside \[0, 42\)"):
+        vertex_normals(v, f + 1)

@@ -12,7 +12,7 @@ import math
 import torch
 
 from ..linalg import spmm
-from ..structures.meshes import Meshes
+from ..structures.meshes import Meshes, check_meshes
 from .geometry import corner_angles, vertex_normals
 from .laplacian import cotmatrix
 from .mass import vertex_areas
@@ -26,6 +26,7 @@ def _mask_boundary(x: torch.Tensor, meshes: Meshes) -> torch.Tensor:
 
 def mean_curvature_normal(meshes: Meshes, mass: str = "voronoi") -> torch.Tensor:
     """(V, 3) ``K_i = (M^{-1} C V)_i ≈ 2 H_i n_i``; NaN on boundary vertices."""
+    check_meshes(meshes, "mean_curvature_normal")
     v = meshes.verts_packed()
     k = spmm(cotmatrix(meshes), v) / vertex_areas(meshes, mass)[:, None]
     return _mask_boundary(k, meshes)
@@ -35,6 +36,7 @@ def mean_curvature(meshes: Meshes, mass: str = "voronoi") -> torch.Tensor:
     """(V,) signed mean curvature ``H_i = K_i . n_i / 2`` with area-weighted vertex normals
     (positive on convex regions of an outward-oriented surface); NaN on boundary vertices.
     The thesis' unsigned estimate is ``mean_curvature_normal(...).norm(dim=1) / 2``."""
+    check_meshes(meshes, "mean_curvature")
     n = vertex_normals(meshes.verts_packed(), meshes.faces_packed(), "area")
     return 0.5 * (mean_curvature_normal(meshes, mass) * n).sum(1)
 
@@ -42,6 +44,7 @@ def mean_curvature(meshes: Meshes, mass: str = "voronoi") -> torch.Tensor:
 def angle_defect(meshes: Meshes) -> torch.Tensor:
     """(V,) integrated Gaussian curvature ``2 pi - sum of angles`` (``pi - sum`` on the boundary,
     the geodesic-curvature term). Summed over a closed mesh it is exactly ``2 pi chi``."""
+    check_meshes(meshes, "angle_defect")
     f = meshes.faces_packed()
     total = corner_angles(meshes.verts_packed(), f)
     s = total.new_zeros(meshes.verts_packed().shape[0]).index_add(0, f.reshape(-1), total.reshape(-1))
@@ -51,4 +54,5 @@ def angle_defect(meshes: Meshes) -> torch.Tensor:
 
 def gaussian_curvature(meshes: Meshes, mass: str = "voronoi") -> torch.Tensor:
     """(V,) pointwise Gaussian curvature ``angle_defect / A_i`` (``1/r^2`` on a sphere)."""
+    check_meshes(meshes, "gaussian_curvature")
     return angle_defect(meshes) / vertex_areas(meshes, mass)

@@ -11,8 +11,25 @@ from __future__ import annotations
 import torch
 
 from ..errors import InputError
+from ..structures.meshes import Meshes, check_meshes
 from ..structures.topology import NEXT, PREV, Topology
 from .cotan import cotangent_kernel
+
+
+def check_verts_faces(verts, faces, where: str) -> None:
+    """Raise :class:`InputError` unless ``verts`` is (V, 3) floating and ``faces`` (F, 3) integer
+    indices into it (one min/max pass over the faces)."""
+    if not isinstance(verts, torch.Tensor) or verts.ndim != 2 or verts.shape[1] != 3 or not verts.is_floating_point():
+        raise InputError(f"{where}: verts must be a floating (V, 3) tensor, got "
+                         f"{tuple(verts.shape) if isinstance(verts, torch.Tensor) else type(verts).__name__}")
+    if not isinstance(faces, torch.Tensor) or faces.ndim != 2 or faces.shape[1] != 3 \
+            or faces.is_floating_point() or faces.dtype == torch.bool:
+        raise InputError(f"{where}: faces must be an integer (F, 3) tensor, got "
+                         f"{tuple(faces.shape) if isinstance(faces, torch.Tensor) else type(faces).__name__}")
+    if faces.numel() and (int(faces.min()) < 0 or int(faces.max()) >= verts.shape[0]):
+        raise InputError(f"{where}: faces index vertices outside [0, {verts.shape[0]})")
+    if faces.device != verts.device:
+        raise InputError(f"{where}: verts on {verts.device} but faces on {faces.device}")
 
 
 def _safe_norm(x: torch.Tensor, dim: int = -1, keepdim: bool = False) -> torch.Tensor:
@@ -36,12 +53,14 @@ def face_cross(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
 
 def face_areas(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     """(F,) triangle areas."""
+    check_verts_faces(verts, faces, "face_areas")
     return 0.5 * _safe_norm(face_cross(verts, faces))
 
 
 def face_normals(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     """(F, 3) unit normals (thesis (1.19)), right-handed in the face order; zero for
     zero-area faces."""
+    check_verts_faces(verts, faces, "face_normals")
     n = face_cross(verts, faces)
     length = _safe_norm(n, keepdim=True)
     return torch.where(length > 0, n / length.clamp(min=torch.finfo(n.dtype).tiny), torch.zeros_like(n))
@@ -49,6 +68,7 @@ def face_normals(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
 
 def corner_angles(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     """(F, 3) interior angle at each corner, ``atan2(|a x b|, a . b)`` (stable near 0 and pi)."""
+    check_verts_faces(verts, faces, "corner_angles")
     a, b = face_corners(verts, faces)
     return torch.atan2(_safe_norm(torch.linalg.cross(a, b, dim=-1)), (a * b).sum(-1))
 
@@ -56,6 +76,7 @@ def corner_angles(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
 def corner_cotangents(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     """(F, 3) cotangent of the angle at each corner; zero on zero-area faces
     (see :func:`~torchsurf.ops.cotan.cotangent_kernel`)."""
+    check_verts_faces(verts, faces, "corner_cotangents")
     return 2 * cotangent_kernel(verts.T.contiguous(), faces.T.contiguous())[0].T
 
 
@@ -72,6 +93,7 @@ def vertex_normals(verts: torch.Tensor, faces: torch.Tensor, weighting: str = "a
             ``"angle"`` (the face's angle at the vertex). Zero-area faces contribute nothing;
             isolated vertices get a zero normal.
     """
+    check_verts_faces(verts, faces, "vertex_normals")
     n = face_normals(verts, faces)
     if weighting == "area":
         contrib = face_cross(verts, faces)[:, None, :].expand(-1, 3, -1)
@@ -106,9 +128,10 @@ def mean_edge_length(verts: torch.Tensor, topo: Topology, edge_batch: torch.Tens
     return total / torch.bincount(edge_batch, minlength=n_meshes).clamp(min=1)
 
 
-def obtuse_fraction(meshes) -> torch.Tensor:
+def obtuse_fraction(meshes: Meshes) -> torch.Tensor:
     """(B,) fraction of each mesh's faces with an obtuse angle: where cotangent weights can go
     negative and the Laplacian stops being an M-matrix (spec pitfall 1)."""
+    check_meshes(meshes, "obtuse_fraction")
     obtuse = (corner_cotangents(meshes.verts_packed(), meshes.faces_packed()) < 0).any(1)
     n = len(meshes)
     count = torch.zeros(n, dtype=torch.float64, device=obtuse.device).index_add(0, meshes.face_batch, obtuse.double())

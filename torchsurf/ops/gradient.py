@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import torch
 
-from ..structures.meshes import Meshes
+from ..structures.meshes import Meshes, check_meshes
 from ..structures.topology import NEXT, PREV
 from .assembly import divergence_pattern, gradient_pattern
 from .geometry import face_areas, face_normals
@@ -26,6 +26,7 @@ def gradient_coefficients(verts: torch.Tensor, faces: torch.Tensor) -> torch.Ten
 
 def face_gradient(meshes: Meshes, values: torch.Tensor) -> torch.Tensor:
     """Gradient of per-vertex ``values`` (V,) or (V, k): (F, 3) or (F, 3, k), constant per face."""
+    check_meshes(meshes, "face_gradient")
     f = meshes.faces_packed()
     g = gradient_coefficients(meshes.verts_packed(), f)
     vals = values[f]  # (F, 3) or (F, 3, k)
@@ -36,6 +37,7 @@ def face_gradient(meshes: Meshes, values: torch.Tensor) -> torch.Tensor:
 
 def gradient_operator(meshes: Meshes) -> torch.Tensor:
     """(3F, V) sparse COO ``G``; row ``3f + x`` is the ``x`` component on face ``f``."""
+    check_meshes(meshes, "gradient_operator")
     topo = meshes.topology
     g = gradient_coefficients(meshes.verts_packed(), topo.faces)
     return gradient_pattern(topo).build(g.reshape(-1))
@@ -44,6 +46,7 @@ def gradient_operator(meshes: Meshes) -> torch.Tensor:
 def divergence_operator(meshes: Meshes) -> torch.Tensor:
     """(V, 3F) sparse COO integrated divergence ``Div = -G^T (M_T ⊗ I_3)``; pointwise
     divergence is ``M^{-1} Div``."""
+    check_meshes(meshes, "divergence_operator")
     topo = meshes.topology
     v = meshes.verts_packed()
     g = gradient_coefficients(v, topo.faces) * face_areas(v, topo.faces)[:, None, None]

@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 
 from ..errors import InputError
-from ..structures.meshes import Meshes
+from ..structures.meshes import Meshes, check_meshes
 from ..structures.topology import PREV
 from .assembly import symmetric_vertex_pattern, vertex_pattern
 from .cotan import KINDS, cotan_pass
@@ -27,6 +27,7 @@ NORMALIZE = ("none", "row", "sym", "area")
 def cotan_edge_weights(meshes: Meshes, clamp_negative: bool = False) -> torch.Tensor:
     """(E,) symmetric cotangent weights ``(cot alpha_ij + cot beta_ij) / 2``; boundary edges
     keep their single term. ``clamp_negative`` zeroes negative weights (obtuse pairs)."""
+    check_meshes(meshes, "cotan_edge_weights")
     w = cotan_pass(meshes)[0]
     return w.clamp(min=0) if clamp_negative else w
 
@@ -41,6 +42,7 @@ def mean_value_halfedge_weights(meshes: Meshes) -> torch.Tensor:
     """(2E,) Floater mean-value weights ``(tan(g/2) + tan(d/2)) / l_ij`` per half-edge slot
     (``2e``: ``edges[e,0] -> edges[e,1]``); ``g, d`` are the angles at the origin in the two
     faces of the edge. Not symmetric. Uses ``tan(t/2) = |a x b| / (|a||b| + a . b)``."""
+    check_meshes(meshes, "mean_value_halfedge_weights")
     topo = meshes.topology
     a, b = face_corners(meshes.verts_packed(), topo.faces)
     la, lb = _safe_norm(a), _safe_norm(b)
@@ -64,6 +66,7 @@ def halfedge_weights(meshes: Meshes, weights: str = "cotan", sigma: torch.Tensor
             (``exp(-l_ij^2 / sigma^2)``), ``"cotan"``, ``"mean_value"``.
         sigma: heat-kernel width, scalar or (B,) per mesh; default the mesh's mean edge length.
     """
+    check_meshes(meshes, "halfedge_weights")
     if weights not in WEIGHTS:
         raise InputError(f"weights must be one of {WEIGHTS}, got {weights!r}")
     topo = meshes.topology
@@ -107,6 +110,7 @@ def laplacian(meshes: Meshes, weights: str = "cotan", normalize: str = "none", *
     Values are differentiable in the vertex positions; the sparsity pattern is cached on the
     topology, so repeated calls only recompute values.
     """
+    check_meshes(meshes, "laplacian")
     if normalize not in NORMALIZE:
         raise InputError(f"normalize must be one of {NORMALIZE}, got {normalize!r}")
     topo = meshes.topology
@@ -129,6 +133,7 @@ def laplacian(meshes: Meshes, weights: str = "cotan", normalize: str = "none", *
 
 def cotmatrix(meshes: Meshes) -> torch.Tensor:
     """(V, V) cotangent stiffness matrix ``C`` (PSD, ``D - W``); ``C == -igl.cotmatrix``."""
+    check_meshes(meshes, "cotmatrix")
     return _stiffness(meshes.topology, cotan_edge_weights(meshes))
 
 
@@ -138,6 +143,7 @@ def stiffness_and_mass(meshes: Meshes, mass: str = "voronoi") -> tuple[torch.Ten
     Returns:
         C: (V, V) sparse COO stiffness; areas: (V,) vertex areas (the diagonal of ``M``).
     """
+    check_meshes(meshes, "stiffness_and_mass")
     if mass not in KINDS:
         raise InputError(f"mass kind must be one of {KINDS}, got {mass!r}")
     w, areas = cotan_pass(meshes, edge_weights=True, mass=mass)

@@ -222,3 +222,11 @@ class Meshes:
 
     def detach(self) -> "Meshes":
         return self.with_verts(self._verts.detach())
+
+
+def check_meshes(meshes, where: str) -> "Meshes":
+    """Return ``meshes`` if it is a :class:`Meshes`, else raise :class:`InputError` naming ``where``."""
+    if not isinstance(meshes, Meshes):
+        raise InputError(f"{where} takes a torchsurf Meshes batch, got {type(meshes).__name__}; "
+                         f"wrap arrays as Meshes(verts, faces)")
+    return meshes
