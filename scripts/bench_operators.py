@@ -52,7 +52,7 @@ def bench_assembly(n: int, repeats: int) -> None:
     print(f"\n[1] cot Laplacian + Voronoi mass, torus {v.shape[0]:,} V / {f.shape[0]:,} F")
     print(f"    torchsurf stiffness_and_mass (one pass)      {fused * 1e3:9.1f} ms")
     print(f"    torchsurf cotmatrix + vertex_areas           {separate * 1e3:9.1f} ms")
-    print(f"    torchsurf first call (topology + pattern)    {first * 1e3:9.1f} ms  (once per topology)")
+    print(f"    torchsurf first call (+ topology, pattern)   {first * 1e3:9.1f} ms  (once per topology)")
     try:
         import igl
     except ImportError:
