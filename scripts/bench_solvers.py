@@ -45,6 +45,13 @@ def main() -> None:
     fac, t_first = timed(lambda: factorize(system))
     _, t_solve = timed(lambda: fac.solve(rhs))
     fac2, t_refactor = timed(lambda: factorize(system2))
+    others = {}
+    for backend in ("cholespy", "cholmod"):
+        if backend != fac.backend:
+            try:
+                others[backend] = timed(lambda: factorize(system, backend=backend))[1]
+            except Exception as exc:  # backend not installed
+                others[backend] = f"unavailable ({type(exc).__name__})"
     ours_cg, t_cg = timed(lambda: cg(system, rhs, rtol=1e-8))
 
     s = to_scipy(system).tocsc()
@@ -59,6 +66,9 @@ def main() -> None:
     print(f"    torchsurf factorize (analyse + factor)  {t_first * 1e3:9.1f} ms   scipy splu {t_lu * 1e3:9.1f} ms"
           f"   ratio {t_first / t_lu:.2f}x")
     print(f"    torchsurf refactor (same pattern)       {t_refactor * 1e3:9.1f} ms   ({fac2.backend})")
+    for backend, t in others.items():
+        shown = f"{t * 1e3:9.1f} ms   ratio {t / t_lu:.2f}x" if isinstance(t, float) else t
+        print(f"    backend={backend!r} factorize            {shown}")
     print(f"    torchsurf solve, 3 RHS                  {t_solve * 1e3:9.1f} ms   scipy    {t_lu_solve * 1e3:9.1f} ms"
           f"   ratio {t_solve / t_lu_solve:.2f}x")
     print("\nconjugate gradients, Jacobi, rtol 1e-8, 3 RHS")
