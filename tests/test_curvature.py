@@ -75,3 +75,15 @@ def test_curvature_gradcheck():
     x = v.clone().requires_grad_()
     assert torch.autograd.gradcheck(lambda p: mean_curvature(m.with_verts(p)), (x,), eps=1e-6, atol=1e-6)
     assert torch.autograd.gradcheck(lambda p: angle_defect(m.with_verts(p)), (x,), eps=1e-6, atol=1e-6)
+
+
+def test_unreferenced_vertices_give_nan_curvature_and_zero_laplacian_rows():
+    from torchsurf.ops import laplacian
+
+    v, f = icosphere(2)
+    v = torch.cat([v, torch.ones(1, 3, dtype=torch.float64)])  # vertex 162 is used by no face
+    m = Meshes(v, f)
+    assert torch.isnan(mean_curvature(m)[-1]) and torch.isnan(gaussian_curvature(m)[-1])
+    assert torch.isfinite(mean_curvature(m)[:-1]).all() and torch.isfinite(gaussian_curvature(m)[:-1]).all()
+    lap = laplacian(m, "cotan", "area").to_dense()
+    assert torch.isfinite(lap).all() and (lap[-1] == 0).all()

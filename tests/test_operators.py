@@ -303,3 +303,15 @@ def test_bad_operator_inputs_are_typed_errors():
         face_areas(v, f.double())
     with pytest.raises(InputError, match=r"vertex_normals: faces index vertices outside \[0, 42\)"):
         vertex_normals(v, f + 1)
+
+
+@pytest.mark.parametrize("weights", WEIGHTS)
+@pytest.mark.parametrize("normalize", NORMALIZE)
+def test_allowed_degenerate_faces_give_finite_operators(weights, normalize):
+    v, f = grid(4, 4)
+    v = v.clone()
+    v[5] = v[4]  # a zero-length edge and two zero-area faces
+    m = Meshes(v, f, allow=("degenerate_faces",))
+    assert torch.isfinite(laplacian(m, weights, normalize).values()).all()
+    for op in (gradient_operator, divergence_operator, normal_jump_operator, massmatrix):
+        assert torch.isfinite(op(m).values()).all()

@@ -2,7 +2,7 @@
 
 With outward-oriented faces, ``M^{-1} C V ≈ 2 H n`` (because ``Delta_S X = -2 H n`` and
 ``Delta_h = -M^{-1} C``), so ``H > 0`` on convex regions; a sphere of radius r has ``H = 1/r``.
-Curvature is undefined on the boundary: those vertices get NaN.
+Curvature is undefined on the boundary and at vertices no face uses: those vertices get NaN.
 """
 
 from __future__ import annotations
@@ -18,8 +18,10 @@ from .laplacian import cotmatrix
 from .mass import vertex_areas
 
 
-def _mask_boundary(x: torch.Tensor, meshes: Meshes) -> torch.Tensor:
-    b = meshes.topology.is_boundary_vertex
+def _mask_undefined(x: torch.Tensor, meshes: Meshes) -> torch.Tensor:
+    """NaN at boundary and unreferenced vertices, where pointwise curvature is undefined."""
+    topo = meshes.topology
+    b = topo.is_boundary_vertex | ~topo.is_referenced
     b = b[:, None] if x.ndim == 2 else b
     return torch.where(b, torch.full_like(x, float("nan")), x)
 
@@ -28,8 +30,9 @@ def mean_curvature_normal(meshes: Meshes, mass: str = "voronoi") -> torch.Tensor
     """(V, 3) ``K_i = (M^{-1} C V)_i ≈ 2 H_i n_i``; NaN on boundary vertices."""
     check_meshes(meshes, "mean_curvature_normal")
     v = meshes.verts_packed()
-    k = spmm(cotmatrix(meshes), v) / vertex_areas(meshes, mass)[:, None]
-    return _mask_boundary(k, meshes)
+    area = vertex_areas(meshes, mass)
+    k = spmm(cotmatrix(meshes), v) / torch.where(area > 0, area, torch.ones_like(area))[:, None]
+    return _mask_undefined(k, meshes)
 
 
 def mean_curvature(meshes: Meshes, mass: str = "voronoi") -> torch.Tensor:
@@ -53,6 +56,8 @@ def angle_defect(meshes: Meshes) -> torch.Tensor:
 
 
 def gaussian_curvature(meshes: Meshes, mass: str = "voronoi") -> torch.Tensor:
-    """(V,) pointwise Gaussian curvature ``angle_defect / A_i`` (``1/r^2`` on a sphere)."""
+    """(V,) pointwise Gaussian curvature ``angle_defect / A_i`` (``1/r^2`` on a sphere); NaN on
+    boundary and unreferenced vertices (the integrated :func:`angle_defect` is defined there)."""
     check_meshes(meshes, "gaussian_curvature")
-    return angle_defect(meshes) / vertex_areas(meshes, mass)
+    area = vertex_areas(meshes, mass)
+    return _mask_undefined(angle_defect(meshes) / torch.where(area > 0, area, torch.ones_like(area)), meshes)

@@ -16,11 +16,12 @@ from .geometry import face_areas, face_normals
 
 
 def gradient_coefficients(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
-    """(F, 3 corners, 3 xyz) hat-function gradients ``N x e_c / (2A)``."""
+    """(F, 3 corners, 3 xyz) hat-function gradients ``N x e_c / (2A)``; zero on zero-area faces."""
     p = verts[faces]
     e = p[:, PREV.to(p.device)] - p[:, NEXT.to(p.device)]  # edge opposite corner c
     n = face_normals(verts, faces)
     area = face_areas(verts, faces)
+    area = torch.where(area > 0, area, torch.ones_like(area))  # zero-area faces: n = 0, gradient 0
     return torch.linalg.cross(n[:, None, :].expand_as(e), e, dim=-1) / (2 * area[:, None, None])
 
 

@@ -52,8 +52,9 @@ def mean_value_halfedge_weights(meshes: Meshes) -> torch.Tensor:
     slot_ij = topo.halfedge_slot  # corner c -> c+1 is edge a
     slot_ik = topo.halfedge_slot[:, PREV.to(a.device)] ^ 1  # reverse of (c+2 -> c) is edge b
     w = a.new_zeros(2 * topo.n_edges)
-    w.index_add_(0, slot_ij.reshape(-1), (half_tan / la).reshape(-1))
-    w.index_add_(0, slot_ik.reshape(-1), (half_tan / lb).reshape(-1))
+    # zero-length edges only occur on (allowed) degenerate faces: their weight is dropped
+    w.index_add_(0, slot_ij.reshape(-1), (half_tan / torch.where(la > 0, la, 1.0)).reshape(-1))
+    w.index_add_(0, slot_ik.reshape(-1), (half_tan / torch.where(lb > 0, lb, 1.0)).reshape(-1))
     return w
 
 
@@ -78,8 +79,9 @@ def halfedge_weights(meshes: Meshes, weights: str = "cotan", sigma: torch.Tensor
     if weights == "uniform":
         return v.new_ones(2 * topo.n_edges)
     length = edge_lengths(v, topo.edges)
-    if weights == "scale_umbrella":
-        return (1 / length).repeat_interleave(2)
+    if weights == "scale_umbrella":  # zero-length edges (allowed degenerate faces) get weight 0
+        ok = length > 0
+        return torch.where(ok, 1 / torch.where(ok, length, torch.ones_like(length)), 0.0).repeat_interleave(2)
     eb = meshes.edge_batch
     if sigma is None:
         total = length.new_zeros(len(meshes)).index_add(0, eb, length)
@@ -122,6 +124,7 @@ def laplacian(meshes: Meshes, weights: str = "cotan", normalize: str = "none", *
         diag, off = deg, w
     elif normalize == "area":
         area = vertex_areas(meshes, mass)
+        area = torch.where(area > 0, area, torch.ones_like(area))  # isolated vertices: zero rows
         diag, off = deg / area, w / area[origin]
     else:
         has = deg != 0
