@@ -496,3 +496,37 @@ def test_resume_rejects_other_scheme(tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(InputError):
         load_checkpoint(tmp_path / "junk.pt")
+
+
+def test_image_batch_per_item_state():
+    """Images (B, C, H, W) are per-item state: explicit heat flow with kornia's Laplacian filter
+    converges per image, and a frozen image keeps the value it froze with."""
+    import kornia
+
+    from torchsurf.loop import Scheme, run
+
+    class Heat(Scheme):
+        main_key = "u"
+
+        def __init__(self, images, tau):
+            self.images, self.tau, self.n_items = images, tau, images.shape[0]
+
+        def init(self):
+            return {"u": self.images.clone()}
+
+        def step(self, state, active):
+            u = state["u"]
+            lap = kornia.filters.laplacian(u, kernel_size=3, border_type="replicate", normalized=False)
+            return {"u": u + self.tau * lap}
+
+    g = torch.Generator().manual_seed(0)
+    smooth = torch.linspace(0, 1, 16, dtype=torch.float64).expand(1, 1, 16, 16).clone()
+    rough = torch.rand(1, 1, 16, 16, generator=g, dtype=torch.float64)
+    images = torch.cat([smooth + 0.01 * rough, rough])
+    res = run(Heat(images, 0.05), max_iter=2000, tol=1e-3, progress=False)  # stable: tau <= 1/8
+    assert res.converged.all() and res.iterations[0] != res.iterations[1]
+    alone = run(Heat(images[1:], 0.05), max_iter=2000, tol=1e-3, progress=False)
+    assert alone.iterations[0] == res.iterations[1] and torch.equal(alone.state["u"][0], res.state["u"][1])
+    u = res.state["u"]
+    assert u.shape == images.shape
+    assert torch.allclose(u.mean(dim=(1, 2, 3)), images.mean(dim=(1, 2, 3)), atol=1e-9)  # Neumann: mean kept
