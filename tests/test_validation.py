@@ -209,3 +209,9 @@ def test_cli_invalid_mesh_reports_and_exits_2(tmp_path):
     assert r.returncode == 2 and "non-manifold vertices" in r.stdout
     assert len(r.stderr.strip().splitlines()) == 1
     assert run_cli("info", p, "--allow", "non_manifold_vertices").returncode == 0
+
+
+def test_unknown_allow_name_is_an_error():
+    v, f = icosphere(1)
+    with pytest.raises(TorchsurfError, match=r"allow names unknown defects \['degenerate'\]"):
+        Meshes(v, f, allow=("degenerate",))

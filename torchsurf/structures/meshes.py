@@ -12,7 +12,7 @@ import torch
 from ..errors import InputError, MeshError
 from .io import read_mesh, write_mesh
 from .topology import Topology
-from .validation import ValidationReport, check_arrays, validate
+from .validation import ERRORS, ValidationReport, check_arrays, validate
 
 
 def _as_tensor(x, dtype, device) -> torch.Tensor:
@@ -51,8 +51,13 @@ class Meshes:
             raise InputError(f"got {len(verts_l)} vertex arrays but {len(faces_l)} face arrays")
         if not verts_l:
             raise InputError("a Meshes batch needs at least one mesh")
+        unknown = sorted(set(allow) - set(ERRORS))
+        if unknown:
+            raise InputError(f"allow names unknown defects {unknown}; choose from {list(ERRORS)}")
         vs = [_as_tensor(v, dtype, device) for v in verts_l]
         dev = vs[0].device
+        if any(v.device != dev for v in vs):
+            raise InputError(f"meshes on different devices {sorted({str(v.device) for v in vs})}; pass device=")
         fs = []
         for b, (v, f) in enumerate(zip(vs, faces_l)):
             f = f.to(dev) if isinstance(f, torch.Tensor) else torch.as_tensor(np.asarray(f), device=dev)
