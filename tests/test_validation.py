@@ -215,3 +215,10 @@ def test_unknown_allow_name_is_an_error():
     v, f = icosphere(1)
     with pytest.raises(TorchsurfError, match=r"allow names unknown defects \['degenerate'\]"):
         Meshes(v, f, allow=("degenerate",))
+
+
+def test_cli_unknown_allow_name(tmp_path):
+    p = tmp_path / "s.obj"
+    Meshes(*icosphere(1)).save(p)
+    r = run_cli("info", p, "--allow", "bowtie")
+    assert r.returncode == 2 and "unknown defects ['bowtie']" in r.stderr

@@ -9,13 +9,17 @@ import argparse
 import json
 import sys
 
-from .errors import TorchsurfError
+from .errors import InputError, TorchsurfError
 
 
 def _info(args) -> int:
     from .structures import Meshes
     from .structures.summary import mesh_summary
+    from .structures.validation import ERRORS
 
+    unknown = sorted(set(args.allow) - set(ERRORS))
+    if unknown:
+        raise InputError(f"--allow names unknown defects {unknown}; choose from {list(ERRORS)}")
     mesh = Meshes.load(args.mesh, triangulate=args.triangulate, validate=False)
     s = mesh_summary(mesh)
     if args.json:
