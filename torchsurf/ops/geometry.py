@@ -124,8 +124,13 @@ def mean_edge_length(verts: torch.Tensor, topo: Topology, edge_batch: torch.Tens
     length = edge_lengths(verts, topo.edges)
     if edge_batch is None:
         return length.mean().reshape(1)
-    total = length.new_zeros(n_meshes).index_add(0, edge_batch, length)
-    return total / torch.bincount(edge_batch, minlength=n_meshes).clamp(min=1)
+    return per_mesh_mean(length, edge_batch, n_meshes)
+
+
+def per_mesh_mean(values: torch.Tensor, index: torch.Tensor, n_meshes: int) -> torch.Tensor:
+    """(B,) mean of ``values`` (N,) grouped by mesh ``index`` (N,); 0 for an empty mesh."""
+    total = values.new_zeros(n_meshes).index_add(0, index, values)
+    return total / torch.bincount(index, minlength=n_meshes).clamp(min=1)
 
 
 def obtuse_fraction(meshes: Meshes) -> torch.Tensor:
@@ -133,6 +138,4 @@ def obtuse_fraction(meshes: Meshes) -> torch.Tensor:
     negative and the Laplacian stops being an M-matrix (spec pitfall 1)."""
     check_meshes(meshes, "obtuse_fraction")
     obtuse = (corner_cotangents(meshes.verts_packed(), meshes.faces_packed()) < 0).any(1)
-    n = len(meshes)
-    count = torch.zeros(n, dtype=torch.float64, device=obtuse.device).index_add(0, meshes.face_batch, obtuse.double())
-    return count / meshes.num_faces_per_mesh().to(count)
+    return per_mesh_mean(obtuse.double(), meshes.face_batch, len(meshes))

@@ -17,7 +17,7 @@ from ..structures.meshes import Meshes, check_meshes
 from ..structures.topology import PREV
 from .assembly import symmetric_vertex_pattern, vertex_pattern
 from .cotan import KINDS, cotan_pass
-from .geometry import _safe_norm, edge_lengths, face_corners
+from .geometry import _safe_norm, edge_lengths, face_corners, per_mesh_mean
 from .mass import vertex_areas
 
 WEIGHTS = ("uniform", "scale_umbrella", "kernel", "cotan", "mean_value")
@@ -84,8 +84,7 @@ def halfedge_weights(meshes: Meshes, weights: str = "cotan", sigma: torch.Tensor
         return torch.where(ok, 1 / torch.where(ok, length, torch.ones_like(length)), 0.0).repeat_interleave(2)
     eb = meshes.edge_batch
     if sigma is None:
-        total = length.new_zeros(len(meshes)).index_add(0, eb, length)
-        sigma = total / torch.bincount(eb, minlength=len(meshes)).clamp(min=1)
+        sigma = per_mesh_mean(length, eb, len(meshes))
     sigma = torch.as_tensor(sigma, dtype=v.dtype, device=v.device).reshape(-1)
     if sigma.numel() not in (1, len(meshes)) or not bool((sigma > 0).all()):
         raise InputError(f"sigma must be positive, one value or one per mesh; got {sigma.tolist()}")
