@@ -70,18 +70,23 @@ def halfedge_weights(meshes: Meshes, weights: str = "cotan", sigma: torch.Tensor
     check_meshes(meshes, "halfedge_weights")
     if weights not in WEIGHTS:
         raise InputError(f"weights must be one of {WEIGHTS}, got {weights!r}")
+    if weights == "mean_value":
+        return mean_value_halfedge_weights(meshes)
+    return _symmetric_edge_weights(meshes, weights, sigma, clamp_negative).repeat_interleave(2)
+
+
+def _symmetric_edge_weights(meshes: Meshes, weights: str, sigma, clamp_negative: bool) -> torch.Tensor:
+    """(E,) one weight per edge for the symmetric weight kinds (all but ``"mean_value"``)."""
     topo = meshes.topology
     v = meshes.verts_packed()
     if weights == "cotan":
-        return cotan_edge_weights(meshes, clamp_negative).repeat_interleave(2)
-    if weights == "mean_value":
-        return mean_value_halfedge_weights(meshes)
+        return cotan_edge_weights(meshes, clamp_negative)
     if weights == "uniform":
-        return v.new_ones(2 * topo.n_edges)
+        return v.new_ones(topo.n_edges)
     length = edge_lengths(v, topo.edges)
     if weights == "scale_umbrella":  # zero-length edges (allowed degenerate faces) get weight 0
         ok = length > 0
-        return torch.where(ok, 1 / torch.where(ok, length, torch.ones_like(length)), 0.0).repeat_interleave(2)
+        return torch.where(ok, 1 / torch.where(ok, length, torch.ones_like(length)), 0.0)
     eb = meshes.edge_batch
     if sigma is None:
         sigma = per_mesh_mean(length, eb, len(meshes))
@@ -89,7 +94,7 @@ def halfedge_weights(meshes: Meshes, weights: str = "cotan", sigma: torch.Tensor
     if sigma.numel() not in (1, len(meshes)) or not bool((sigma > 0).all()):
         raise InputError(f"sigma must be positive, one value or one per mesh; got {sigma.tolist()}")
     s = sigma[eb] if sigma.numel() > 1 else sigma
-    return torch.exp(-(length / s) ** 2).repeat_interleave(2)
+    return torch.exp(-(length / s) ** 2)
 
 
 def laplacian(meshes: Meshes, weights: str = "cotan", normalize: str = "none", *,
@@ -114,7 +119,11 @@ def laplacian(meshes: Meshes, weights: str = "cotan", normalize: str = "none", *
     check_meshes(meshes, "laplacian")
     if normalize not in NORMALIZE:
         raise InputError(f"normalize must be one of {NORMALIZE}, got {normalize!r}")
+    if weights not in WEIGHTS:
+        raise InputError(f"weights must be one of {WEIGHTS}, got {weights!r}")
     topo = meshes.topology
+    if normalize == "none" and weights != "mean_value":  # symmetric: one value per edge
+        return _stiffness(topo, _symmetric_edge_weights(meshes, weights, sigma, clamp_negative))
     w = halfedge_weights(meshes, weights, sigma, clamp_negative)
     origin = topo.edges.reshape(-1)
     target = topo.edges.flip(1).reshape(-1)
@@ -136,7 +145,7 @@ def laplacian(meshes: Meshes, weights: str = "cotan", normalize: str = "none", *
 def cotmatrix(meshes: Meshes) -> torch.Tensor:
     """(V, V) cotangent stiffness matrix ``C`` (PSD, ``D - W``); ``C == -igl.cotmatrix``."""
     check_meshes(meshes, "cotmatrix")
-    return _stiffness(meshes.topology, cotan_edge_weights(meshes))
+    return laplacian(meshes, "cotan", "none")
 
 
 def stiffness_and_mass(meshes: Meshes, mass: str = "voronoi") -> tuple[torch.Tensor, torch.Tensor]:
