@@ -28,7 +28,7 @@ class Pattern:
 
     def build(self, source: torch.Tensor) -> torch.Tensor:
         """Coalesced COO tensor with values ``source[perm]`` (autograd flows into ``source``)."""
-        return self.sparsity.coo(source[self.perm])
+        return self.sparsity.coo(source.index_select(0, self.perm))
 
 
 def _pattern(rows: torch.Tensor, cols: torch.Tensor, shape: tuple[int, int]) -> Pattern:

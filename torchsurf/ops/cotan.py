@@ -38,9 +38,11 @@ def cotangent_kernel(verts_t: torch.Tensor, faces_t: torch.Tensor
     cy = e1[2] * e2[0] - e1[0] * e2[2]
     cz = e1[0] * e2[1] - e1[1] * e2[0]
     dbl2 = cx * cx + cy * cy + cz * cz
+    # clamp before sqrt/division and select after, so zero-area faces give zero (not NaN) gradients
     nonzero = dbl2 > 0
-    dbl = torch.sqrt(dbl2.clamp(min=torch.finfo(dbl2.dtype).tiny)) * nonzero
-    inv = 0.25 * nonzero / dbl.clamp(min=torch.finfo(dbl2.dtype).tiny)
+    root = torch.sqrt(dbl2.clamp(min=torch.finfo(dbl2.dtype).tiny))
+    dbl = torch.where(nonzero, root, 0.0)
+    inv = torch.where(nonzero, 0.25 / root, 0.0)
     half_cot = torch.sub(sq.sum(0), sq, alpha=2) * inv
     return half_cot, sq, dbl
 
@@ -57,7 +59,7 @@ def corner_areas(half_cot: torch.Tensor, sq: torch.Tensor, dbl: torch.Tensor, ki
     if kind == "circumcentric":
         return per_corner
     obtuse = half_cot < 0
-    fallback = area * (0.25 + 0.25 * obtuse)  # A/2 at the obtuse corner, A/4 at the others
+    fallback = area * torch.where(obtuse, 0.5, 0.25)  # A/2 at the obtuse corner, A/4 at the others
     return torch.where(obtuse.any(0), fallback, per_corner)
 
 
