@@ -31,7 +31,9 @@ class Pattern:
         return self.sparsity.coo(source.index_select(0, self.perm))
 
 
-def _pattern(rows: torch.Tensor, cols: torch.Tensor, shape: tuple[int, int]) -> Pattern:
+def entry_pattern(rows: torch.Tensor, cols: torch.Tensor, shape: tuple[int, int]) -> Pattern:
+    """Pattern of the distinct entries ``(rows[k], cols[k])``; ``build(values)`` takes the
+    values in that entry order."""
     perm = torch.argsort(rows * shape[1] + cols)
     return Pattern(SparsityPattern(torch.stack([rows[perm], cols[perm]]), shape), perm)
 
@@ -117,7 +119,7 @@ def gradient_pattern(topo: Topology) -> Pattern:
     """(3F, V) pattern of the per-face gradient; source layout ``(F, 3 corners, 3 xyz)`` flattened."""
     def make():
         face_xyz, vertex = _face_xyz_and_vertex(topo)
-        return _pattern(face_xyz, vertex, (3 * topo.faces.shape[0], topo.n_verts))
+        return entry_pattern(face_xyz, vertex, (3 * topo.faces.shape[0], topo.n_verts))
 
     return _cached(topo, "gradient_pattern", make)
 
@@ -126,7 +128,7 @@ def divergence_pattern(topo: Topology) -> Pattern:
     """(V, 3F) pattern, the transpose of :func:`gradient_pattern`; same source layout."""
     def make():
         face_xyz, vertex = _face_xyz_and_vertex(topo)
-        return _pattern(vertex, face_xyz, (topo.n_verts, 3 * topo.faces.shape[0]))
+        return entry_pattern(vertex, face_xyz, (topo.n_verts, 3 * topo.faces.shape[0]))
 
     return _cached(topo, "divergence_pattern", make)
 
@@ -138,7 +140,7 @@ def normal_jump_pattern(topo: Topology) -> Pattern:
         ef = topo.edge_faces
         interior = torch.nonzero(ef[:, 1] >= 0).reshape(-1)
         rows = interior[:, None].expand(-1, 2).reshape(-1)
-        return _pattern(rows, ef[interior].reshape(-1), (topo.n_edges, topo.faces.shape[0]))
+        return entry_pattern(rows, ef[interior].reshape(-1), (topo.n_edges, topo.faces.shape[0]))
 
     return _cached(topo, "normal_jump_pattern", make)
 

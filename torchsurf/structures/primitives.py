@@ -92,3 +92,26 @@ def grid(nx: int = 16, ny: int = 16, size: float = 1.0, height=None, jitter: flo
     z = torch.zeros_like(x) if height is None else height(x, y)
     v = torch.stack([x, y, z], -1).reshape(-1, 3)
     return v, _grid_faces(nx, ny, False, False)
+
+
+def box(n: int = 8, size: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> tuple[torch.Tensor, torch.Tensor]:
+    """Closed box centred at the origin, each side an ``n x n`` grid of squares cut in two
+    triangles: ``12 n²`` faces, sharp 90° edges and corners (a minimal CAD-like test shape)."""
+    if n < 1:
+        raise InputError(f"box needs n >= 1, got {n}")
+    if len(size) != 3 or not all(s > 0 for s in size):
+        raise InputError(f"box size must be three positive lengths, got {size}")
+    i, j = torch.meshgrid(torch.arange(n + 1), torch.arange(n + 1), indexing="ij")
+    i, j = i.reshape(-1), j.reshape(-1)
+    cells = _grid_faces(n + 1, n + 1, False, False)
+    points, faces = [], []
+    for axis in range(3):
+        for side in (0, n):
+            p = torch.empty(i.shape[0], 3, dtype=torch.long)
+            p[:, axis], p[:, (axis + 1) % 3], p[:, (axis + 2) % 3] = side, i, j
+            f = cells if side == n else cells.flip(1)  # (axis+1, axis+2) grid is right-handed about +axis
+            faces.append(f + sum(q.shape[0] for q in points))
+            points.append(p)
+    lattice, inverse = torch.unique(torch.cat(points), dim=0, return_inverse=True)
+    scale = torch.tensor(size, dtype=torch.float64) / n
+    return (lattice.double() - n / 2) * scale, inverse[torch.cat(faces)]

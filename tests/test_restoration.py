@@ -1,0 +1,244 @@
+"""ADMM restoration (thesis ch. 2): closed forms of the energy terms, the V-step gradient,
+the N-step solvers, batching, equivariance and a denoising regression on synthetic data."""
+
+import math
+
+import pytest
+import torch
+
+from torchsurf.errors import InputError
+from torchsurf.ops import face_normals, normal_jump_operator
+from torchsurf.restoration.admm import Problem, RestorationScheme
+from torchsurf.restoration.energy import (
+    firm_threshold,
+    interior_edges,
+    jump_operator,
+    mc_penalty,
+    sharp_edge_mask,
+)
+from torchsurf.restoration.params import RestorationParams, load_params
+from torchsurf.restoration.pipeline import denoise, restore
+from torchsurf.structures import Meshes, box, icosphere
+
+
+def noisy(v, f, gamma, seed=0):
+    """Vertices moved along their normals by N(0, (gamma * mean edge)^2)."""
+    from torchsurf.ops import vertex_normals
+    m = Meshes(v, f)
+    h = m.topology.edges.new_tensor(0, dtype=v.dtype) + (v[m.topology.edges[:, 0]] - v[m.topology.edges[:, 1]]).norm(dim=1).mean()
+    g = torch.Generator().manual_seed(seed)
+    return v + gamma * h * torch.randn(v.shape[0], 1, generator=g, dtype=v.dtype) * vertex_normals(v, f)
+
+
+def msae(v, v_gt, f):
+    cos = (face_normals(v, f) * face_normals(v_gt, f)).sum(1).clamp(-1, 1)
+    return float(torch.acos(cos).pow(2).mean())
+
+
+# ---- energy terms ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("r, expected", [(0.1, 0.0), (0.8, 0.4), (1.0, 1.0), (1.5, 1.5)])
+def test_firm_threshold_spec_values(r, expected):
+    direction = torch.tensor([[0.6, 0.0, 0.8]], dtype=torch.float64)
+    t = firm_threshold(r * direction, torch.tensor([3.0], dtype=torch.float64), torch.tensor([2.0], dtype=torch.float64))
+    assert torch.allclose(t, expected * direction, atol=1e-12)
+
+
+def test_firm_threshold_is_the_prox_by_brute_force():
+    a, alpha = 2.0, 2.4
+    radii = torch.linspace(0, 1.6, 81, dtype=torch.float64)
+    grid = torch.linspace(0, 2, 200001, dtype=torch.float64)
+    for r in radii:
+        objective = mc_penalty(grid, a) + alpha / 2 * (grid - r) ** 2  # along r's direction
+        best = grid[objective.argmin()]
+        t = firm_threshold(torch.stack([r, 0 * r, 0 * r])[None], torch.tensor([alpha]), torch.tensor([a]))
+        assert abs(float(t[0, 0]) - float(best)) < 2e-5
+
+
+def test_mc_penalty_is_c1_with_plateau_one():
+    a = 5.0
+    knee = math.sqrt(2 / a)
+    t = torch.tensor([0.0, knee - 1e-7, knee, knee + 1e-7, 3.0], dtype=torch.float64)
+    phi = mc_penalty(t, a)
+    assert float(phi[0]) == 0 and torch.allclose(phi[2:], torch.ones(3, dtype=torch.float64))
+    assert abs(float(phi[1]) - 1) < 1e-12  # continuous and flat (phi' = 0) at the knee
+
+
+def test_jump_operator_matches_sparse_operator_and_adjoint():
+    v, f = icosphere(2)
+    m = Meshes(v, f)
+    ids, fa, fb = interior_edges(m)
+    D = jump_operator(v, m.topology.edges[ids], fa, fb, f.shape[0])
+    X = torch.randn(f.shape[0], 3, dtype=torch.float64)
+    Y = torch.randn(ids.shape[0], 3, dtype=torch.float64)
+    dense = normal_jump_operator(m).to_dense()[ids]
+    assert torch.allclose(D.apply(X), dense @ X, atol=1e-12)
+    assert torch.allclose(D.adjoint(Y), dense.T @ Y, atol=1e-12)
+    assert torch.allclose(D.gram_diagonal(), (dense ** 2).sum(0), atol=1e-12)
+
+
+@pytest.mark.parametrize("level, energy", [(1, 2.4846), (3, 0.16668), (5, 0.010490)])
+def test_edge_willmore_energy_on_unit_icospheres(level, energy):
+    """Spec §5.6 (3): ½ Σ |DN|² on unit icospheres, O(h²) with ratio ~7.33."""
+    v, f = icosphere(level)
+    m = Meshes(v, f)
+    ids, fa, fb = interior_edges(m)
+    D = jump_operator(v, m.topology.edges[ids], fa, fb, f.shape[0])
+    value = 0.5 * float(D.apply(face_normals(v, f)).pow(2).sum())
+    assert value == pytest.approx(energy, rel=1e-3)
+    assert value / float(D.lengths.mean()) ** 2 == pytest.approx(7.33, abs=0.03)
+
+
+def test_sharp_edge_mask_finds_exactly_the_box_edges():
+    v, f = box(4)
+    m = Meshes(v, f)
+    _, fa, fb = interior_edges(m)
+    sharp = sharp_edge_mask(face_normals(v, f), fa, fb, 30.0)
+    assert int(sharp.sum()) == 12 * 4  # 12 box edges of 4 segments each
+
+
+# ---- V-step gradient ------------------------------------------------------------------------
+
+def _scheme(v, f, lam=0.7, target=None, mask=None):
+    m = Meshes(v, f)
+    target = v + 0.01 * torch.randn_like(v) if target is None else target
+    mask = torch.ones(v.shape[0], dtype=v.dtype) if mask is None else mask
+    lock = torch.full((m.topology.n_edges,), -1)
+    return RestorationScheme(Problem(m, target, mask, lock), [RestorationParams(lam=lam)])
+
+
+def closed_form_gradient(v, f, z, lam, mask, target):
+    """Thesis (2.26): per face (v_i, v_j, v_k) cyclic, ((z - <z,N>N) / 2s) x (v_k - v_j)."""
+    c = torch.linalg.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]], dim=1)
+    two_s = c.norm(dim=1, keepdim=True)
+    n = c / two_s
+    w = (z - (z * n).sum(1, keepdim=True) * n) / two_s
+    g = lam * mask[:, None] * (v - target)
+    for corner in range(3):
+        j, k = f[:, (corner + 1) % 3], f[:, (corner + 2) % 3]
+        g = g.index_add(0, f[:, corner], torch.linalg.cross(w, v[k] - v[j], dim=1))
+    return g
+
+
+def test_vstep_gradient_matches_closed_form_and_finite_differences():
+    torch.manual_seed(0)
+    v, f = icosphere(2)
+    v = v + 0.02 * torch.randn_like(v)
+    mask = (torch.rand(v.shape[0]) > 0.3).double()
+    scheme = _scheme(v, f, mask=mask)
+    z = torch.randn(f.shape[0], 3, dtype=torch.float64)
+    _, grad = scheme.vstep_gradient(v, z)
+    ref = closed_form_gradient(v, f, z, 0.7, mask, scheme.problem.target)
+    assert torch.allclose(grad, ref, rtol=1e-10, atol=1e-10)
+    direction = torch.randn_like(v)
+    h = 1e-6
+    fd = (scheme._vstep_energy(v + h * direction, z) - scheme._vstep_energy(v - h * direction, z)) / (2 * h)
+    assert float(fd) == pytest.approx(float((grad * direction).sum()), rel=1e-6)
+
+
+def test_vstep_energy_gradcheck():
+    v, f = icosphere(1)
+    v = v + 0.02 * torch.randn(v.shape, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    scheme = _scheme(v, f)
+    z = torch.randn(f.shape[0], 3, dtype=torch.float64)
+    assert torch.autograd.gradcheck(lambda x: scheme._vstep_energy(x, z), (v.clone().requires_grad_(True),))
+
+
+def test_armijo_step_decreases_vstep_energy_per_mesh():
+    v, f = icosphere(2)
+    v = noisy(v, f, 0.3)
+    scheme = _scheme(v, f)
+    z = -30 * face_normals(icosphere(2)[0], f)
+    before = scheme._vstep_energy(v, z)
+    new, step = scheme.v_step(v, z, torch.tensor([1e-2], dtype=torch.float64), torch.tensor([True]))
+    assert float(scheme._vstep_energy(new, z)) < float(before) and float(step) > 0
+
+
+# ---- N-step --------------------------------------------------------------------------------
+
+def test_n_step_cg_equals_direct_solve():
+    v, f = icosphere(2)
+    v = noisy(v, f, 0.2)
+    out = {}
+    for solver in ("cg", "direct"):
+        p = RestorationParams(n_solver=solver, cg_maxiter=500, cg_rtol=1e-13)
+        m = Meshes(v, f)
+        scheme = RestorationScheme(Problem(m, v, torch.ones(v.shape[0], dtype=v.dtype),
+                                           torch.full((m.topology.n_edges,), -1)), [p])
+        state = scheme.init()
+        state["rho1"] = torch.randn(state["rho1"].shape, generator=torch.Generator().manual_seed(0), dtype=v.dtype)
+        D = scheme._D(v)
+        t = scheme.t_step(D.apply(state["normals"]), state["rho1"], state["sharp"])
+        out[solver] = scheme.n_step(D, t, state["rho1"], state["rho2"], state["normals"], state["normals"])
+    assert torch.allclose(out["cg"], out["direct"], atol=1e-9)
+    assert torch.allclose(out["cg"].norm(dim=1), torch.ones(f.shape[0], dtype=torch.float64))
+
+
+# ---- whole runs -----------------------------------------------------------------------------
+
+def test_denoising_a_noisy_box_cuts_msae_tenfold_and_the_energy():
+    v_gt, f = box(10, (2.0, 1.5, 1.0))
+    v0 = noisy(v_gt, f, 0.3)
+    result = denoise(Meshes(v0, f), RestorationParams(a=1.0, beta2=10.0, max_iter=60))
+    v = result.meshes.verts_packed()
+    assert msae(v, v_gt, f) < msae(v0, v_gt, f) / 10
+    energy = result.run.history.energies[:, 0]
+    assert float(energy[-1]) < 0.5 * float(energy[0])
+    assert result.meshes.faces_packed().equal(f)
+
+
+def test_batch_equals_separate_runs():
+    parts = [box(6), icosphere(2), box(4, (1.0, 2.0, 0.5))]
+    noisy_parts = [(noisy(v, f, 0.2, seed=i), f) for i, (v, f) in enumerate(parts)]
+    params = [RestorationParams(a=1.0, beta2=10.0, max_iter=15, n_solver="direct", lam=lam) for lam in (0.1, 0.3, 1.0)]
+    batch = restore(Meshes([p[0] for p in noisy_parts], [p[1] for p in noisy_parts]), params)
+    for i, (v, f) in enumerate(noisy_parts):
+        alone = restore(Meshes(v, f), params[i])
+        assert torch.allclose(batch.meshes.verts_list()[i], alone.meshes.verts_packed(), atol=1e-9)
+        assert int(batch.iterations[i]) == int(alone.iterations[0])
+
+
+def test_rigid_motion_and_scale_equivariance():
+    v, f = box(5)
+    v0 = noisy(v, f, 0.2)
+    p = RestorationParams(a=1.0, beta2=10.0, max_iter=10, n_solver="direct")
+    base = restore(Meshes(v0, f), p).meshes.verts_packed()
+    q, _ = torch.linalg.qr(torch.randn(3, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(3)))
+    q = q * torch.sign(torch.det(q))  # a rotation
+    shift = torch.tensor([1.0, -2.0, 0.5], dtype=torch.float64)
+    moved = restore(Meshes(3.0 * v0 @ q.T + shift, f), p).meshes.verts_packed()
+    assert torch.allclose(moved, 3.0 * base @ q.T + shift, atol=1e-8)
+
+
+def test_fidelity_mask_zero_leaves_masked_vertices_free_and_others_anchored():
+    v, f = icosphere(3)
+    v0 = noisy(v, f, 0.2)
+    m = Meshes(v0, f)
+    free = v[:, 2] > 0.8
+    out = restore(m, RestorationParams(lam=1e3, max_iter=20), vertex_mask=(~free).double()).meshes.verts_packed()
+    assert (out[~free] - v0[~free]).norm(dim=1).max() < (out[free] - v0[free]).norm(dim=1).max()
+
+
+# ---- parameters and bad input ---------------------------------------------------------------
+
+def test_params_validation_and_presets():
+    with pytest.raises(InputError, match="eps must be > 1"):
+        RestorationParams(eps=1.0)
+    with pytest.raises(InputError, match="unknown restoration parameters"):
+        load_params("denoise-gaussian", {"lamda": 1.0})
+    with pytest.raises(InputError, match="n_solver"):
+        load_params({"n_solver": "lu"})
+    assert load_params("denoise-gaussian", {"lam": 2}).lam == 2.0
+
+
+def test_restore_rejects_bad_masks_and_targets():
+    v, f = icosphere(1)
+    m = Meshes(v, f)
+    with pytest.raises(InputError, match="target"):
+        restore(m, target=torch.full_like(v, float("nan")))
+    with pytest.raises(InputError, match="vertex_mask must have shape"):
+        restore(m, vertex_mask=torch.ones(3))
+    with pytest.raises(InputError, match="edge_lock"):
+        restore(m, edge_lock=torch.full((m.topology.n_edges,), 2))
+    with pytest.raises(InputError, match="parameter sets"):
+        restore(m, [RestorationParams()] * 2)

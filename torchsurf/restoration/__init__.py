@@ -1,0 +1,1 @@
+"""Variational mesh restoration (thesis ch. 2)."""

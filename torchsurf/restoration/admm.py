@@ -1,0 +1,220 @@
+"""The ADMM of thesis §2.2 for the restoration energy (2.4), as a batched loop scheme.
+
+Iteration k -> k+1 (spec §2.4; minus sign convention on the multipliers):
+t-step (firm thresholding on sharp edges, linear shrink elsewhere), N-step (one SPD solve
+``(DᵀD + beta2/beta1 I) N = ...`` with three right-hand sides, then renormalisation), V-step
+(gradient descent with per-mesh Armijo backtracking on ``J_V``, gradient by autograd), then the
+multiplier updates. ``D``'s edge lengths are those of ``V^k`` and are frozen in the V-step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+
+from ..errors import InputError
+from ..linalg import cg, solve
+from ..loop import Scheme, item_norm, relative_change
+from ..ops.assembly import Pattern, entry_pattern
+from ..ops.geometry import face_normals
+from ..structures.meshes import Meshes
+from .energy import (
+    JumpOperator,
+    firm_threshold,
+    interior_edges,
+    jump_operator,
+    restoration_energy,
+    sharp_edge_mask,
+)
+from .params import RestorationParams
+
+#: Backtracking halvings before a V-step gives up on a mesh for this inner iteration.
+MAX_BACKTRACKS = 40
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A restoration problem on a packed batch, in normalised coordinates.
+
+    Attributes:
+        meshes: the batch (its vertices are the ADMM's ``V^(0)``).
+        target: (V, 3) fidelity target ``V_0``.
+        vertex_mask: (V,) float ``M_V`` (1: keep close to the target, 0: damaged / free).
+        edge_lock: (E,) long over ``meshes.topology.edges``: -1 free (``M_E`` from the sharp-edge
+            test), 0 forced smooth, 1 forced sharp.
+    """
+
+    meshes: Meshes
+    target: torch.Tensor
+    vertex_mask: torch.Tensor
+    edge_lock: torch.Tensor
+
+
+def _per_mesh(params: Sequence[RestorationParams], name: str, like: torch.Tensor) -> torch.Tensor:
+    return torch.tensor([getattr(p, name) for p in params], dtype=like.dtype, device=like.device)
+
+
+class RestorationScheme(Scheme):
+    """Batched ADMM for eq. 2.4; one :class:`RestorationParams` per mesh.
+
+    State (packed over the batch): ``verts`` (V, 3), ``normals`` (F, 3) the ADMM variable ``N``,
+    ``rho1`` (E_int, 3), ``rho2`` (F, 3), ``sharp`` (E_int,) bool ``M_E``, ``step`` (B,) last
+    accepted gradient step, ``count`` (B,) iterations done, and the logged per-mesh primal
+    residuals ``res_t`` = ``|t - DN|`` and ``res_n`` = ``|N - N(V)|`` (B,).
+    """
+
+    main_key = "verts"
+
+    def __init__(self, problem: Problem, params: Sequence[RestorationParams]):
+        meshes = problem.meshes
+        self.problem, self.params, self.n_items = problem, list(params), len(meshes)
+        shared = ("gd_steps", "n_solver", "cg_rtol", "cg_maxiter", "armijo_c1", "armijo_shrink",
+                  "rho1_lengths", "refresh_from")
+        for name in shared:
+            if len({getattr(p, name) for p in self.params}) > 1:
+                raise InputError(f"restoration parameter {name} must be the same for every mesh of a batch")
+        self.p0 = self.params[0]
+        topo = meshes.topology
+        self.faces = topo.faces
+        edge_ids, self.face_a, self.face_b = interior_edges(meshes)
+        self.edges = topo.edges[edge_ids]
+        self.lock = problem.edge_lock[edge_ids]
+        self.vb, self.fb = meshes.vertex_batch, meshes.face_batch
+        self.eb = self.vb[self.edges[:, 0]]
+        v = meshes.verts_packed()
+        self.lam = _per_mesh(self.params, "lam", v)[self.vb]
+        self.a = _per_mesh(self.params, "a", v)[self.eb]
+        self.beta1_mesh = _per_mesh(self.params, "beta1", v)
+        self.beta1 = self.beta1_mesh[self.eb]
+        self.beta2 = _per_mesh(self.params, "beta2", v)[self.fb]
+        self.ratio = self.beta2 / self.beta1_mesh[self.fb]  # beta2 / beta1 per face
+        self.threshold = _per_mesh(self.params, "threshold", v)[self.eb]
+        self.gram = gram_pattern(self.face_a, self.face_b, self.faces.shape[0]) if self.p0.n_solver == "direct" else None
+        self.refresh = torch.tensor([p.refresh_every for p in self.params], device=v.device)
+
+    def item_index(self):
+        return {"verts": self.vb, "normals": self.fb, "rho2": self.fb, "rho1": self.eb, "sharp": self.eb}
+
+    def _sharp(self, normals: torch.Tensor) -> torch.Tensor:
+        free = sharp_edge_mask(normals, self.face_a, self.face_b, self.threshold)
+        return torch.where(self.lock < 0, free, self.lock > 0)
+
+    def init(self):
+        v = self.problem.meshes.verts_packed().detach()
+        n = face_normals(v, self.faces)
+        zeros_b = v.new_zeros(self.n_items)
+        return {"verts": v, "normals": n, "rho1": v.new_zeros(self.edges.shape[0], 3), "rho2": torch.zeros_like(n),
+                "sharp": self._sharp(n), "step": torch.full_like(zeros_b, self.p0.step_init),
+                "count": zeros_b.clone(), "res_t": zeros_b.clone(), "res_n": zeros_b.clone()}
+
+    def _D(self, verts: torch.Tensor) -> JumpOperator:
+        return jump_operator(verts, self.edges, self.face_a, self.face_b, self.faces.shape[0])
+
+    # ---- the three sub-steps --------------------------------------------------------------
+    def t_step(self, DN: torch.Tensor, rho1: torch.Tensor, sharp: torch.Tensor) -> torch.Tensor:
+        """(E_int, 3) minimiser over ``t`` (thesis 2.20-2.21)."""
+        smooth = (~sharp).to(DN.dtype)
+        r = (self.beta1[:, None] * DN + rho1) / (self.beta1 + 2 * smooth)[:, None]
+        return torch.where(sharp[:, None], firm_threshold(r, self.beta1, self.a), r)
+
+    def n_step(self, D: JumpOperator, t: torch.Tensor, rho1: torch.Tensor, rho2: torch.Tensor,
+               normals_v: torch.Tensor, guess: torch.Tensor) -> torch.Tensor:
+        """(F, 3) unit normals solving ``(DᵀD + c I) N = c N(V) + rho2/beta1 + Dᵀ(t - rho1/beta1)``."""
+        c = self.ratio
+        inv_beta1_f = (1 / self.beta1_mesh)[self.fb][:, None]
+        rhs = c[:, None] * normals_v + rho2 * inv_beta1_f + D.adjoint(t - rho1 / self.beta1[:, None])
+        if self.p0.n_solver == "direct":
+            sol = solve(gram_matrix(self.gram, D, c), rhs)
+        else:
+            diag = D.gram_diagonal() + c
+            sol = cg(lambda X: D.adjoint(D.apply(X)) + c[:, None] * X, rhs, x0=guess, rtol=self.p0.cg_rtol,
+                     maxiter=self.p0.cg_maxiter, preconditioner=lambda R: R / diag[:, None],
+                     raise_on_fail=False).solution
+        return sol / sol.norm(dim=1, keepdim=True).clamp(min=torch.finfo(sol.dtype).tiny)
+
+    def _vstep_energy(self, verts: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """(B,) ``J_V`` up to a constant: ``lam/2 |M_V (V - V_0)|² + <z, N(V)>`` (spec §2.4 c)."""
+        pb = self.problem
+        fid = 0.5 * self.lam * pb.vertex_mask * ((verts - pb.target) ** 2).sum(1)
+        out = verts.new_zeros(self.n_items).index_add_(0, self.vb, fid)
+        return out.index_add_(0, self.fb, (z * face_normals(verts, self.faces)).sum(1))
+
+    def vstep_gradient(self, verts: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(J_V (B,), grad (V, 3))`` by autograd; ``z`` (F, 3) is ``rho2 - beta2 N``."""
+        with torch.enable_grad():
+            x = verts.detach().requires_grad_(True)
+            energy = self._vstep_energy(x, z)
+            (grad,) = torch.autograd.grad(energy.sum(), x)
+        return energy.detach(), grad
+
+    def v_step(self, verts: torch.Tensor, z: torch.Tensor, step: torch.Tensor, active: torch.Tensor
+               ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``gd_steps`` gradient steps with per-mesh Armijo backtracking (thesis 2.28).
+
+        Returns the new vertices (V, 3) and the last accepted step per mesh (B,).
+        """
+        p = self.p0
+        for _ in range(p.gd_steps):
+            energy, grad = self.vstep_gradient(verts, z)
+            gsq = item_norm(grad, self.vb, self.n_items) ** 2
+            trial_step = torch.minimum(2 * step, torch.full_like(step, p.step_max))
+            pending = active & (gsq > 0)
+            new = verts
+            for _ in range(MAX_BACKTRACKS):
+                if not bool(pending.any()):
+                    break
+                trial = verts - (trial_step * pending)[self.vb, None] * grad
+                ok = self._vstep_energy(trial, z) <= energy - p.armijo_c1 * trial_step * gsq
+                accept = pending & ok
+                new = torch.where(accept[self.vb, None], trial, new)
+                step = torch.where(accept, trial_step, step)
+                pending = pending & ~ok
+                trial_step = torch.where(pending, trial_step * p.armijo_shrink, trial_step)
+            verts = new
+        return verts, step
+
+    def step(self, state, active):
+        v, n, rho1, rho2, sharp = (state[k] for k in ("verts", "normals", "rho1", "rho2", "sharp"))
+        D = self._D(v)
+        t = self.t_step(D.apply(n), rho1, sharp)
+        n_new = self.n_step(D, t, rho1, rho2, face_normals(v, self.faces), n)
+        z = rho2 - self.beta2[:, None] * n_new
+        v_new, step = self.v_step(v, z, state["step"], active)
+        nv_new = face_normals(v_new, self.faces)
+        D_rho = D if self.p0.rho1_lengths == "previous" else self._D(v_new)
+        gap_t = t - D_rho.apply(n_new)
+        gap_n = n_new - nv_new
+        count = state["count"] + 1
+        if bool((self.refresh > 0).any()):
+            due = (self.refresh > 0) & (torch.remainder(count, self.refresh.clamp(min=1)) == 0)
+            source = nv_new if self.p0.refresh_from == "verts" else n_new
+            sharp = torch.where(due[self.eb], self._sharp(source), sharp)
+        return {"verts": v_new, "normals": n_new, "rho1": rho1 - self.beta1[:, None] * gap_t,
+                "rho2": rho2 - self.beta2[:, None] * gap_n, "sharp": sharp, "step": step, "count": count,
+                "res_t": item_norm(gap_t, self.eb, self.n_items), "res_n": item_norm(gap_n, self.fb, self.n_items)}
+
+    def residuals(self, state, prev):
+        """Relative change of the vertices per mesh (stop rule 2.30), in centred coordinates."""
+        return relative_change(state["verts"], prev["verts"], self.vb, self.n_items)
+
+    def energies(self, state):
+        """(B,) ``J`` of eq. 2.4 at the current vertices and mask (normalised units)."""
+        v = state["verts"]
+        pb = self.problem
+        return restoration_energy(v, pb.target, self.faces, self._D(v), pb.vertex_mask, state["sharp"], self.lam,
+                                  self.a, self.vb, self.eb, self.n_items)
+
+
+def gram_pattern(face_a: torch.Tensor, face_b: torch.Tensor, n_faces: int) -> Pattern:
+    """(F, F) pattern of ``DᵀD + diag(c)``: source layout ``F`` diagonal values, then the
+    ``(a, b)`` and the ``(b, a)`` entries of every interior edge."""
+    ar = torch.arange(n_faces, device=face_a.device)
+    return entry_pattern(torch.cat([ar, face_a, face_b]), torch.cat([ar, face_b, face_a]), (n_faces, n_faces))
+
+
+def gram_matrix(pattern: Pattern, D: JumpOperator, c: torch.Tensor) -> torch.Tensor:
+    """(F, F) sparse COO ``DᵀD + diag(c)`` (the direct N-step's matrix) on :func:`gram_pattern`."""
+    sq = D.lengths ** 2
+    return pattern.build(torch.cat([D.gram_diagonal() + c, -sq, -sq]))

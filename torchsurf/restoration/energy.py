@@ -1,0 +1,117 @@
+"""Terms of the restoration energy (thesis eq. 2.4) and their proximal maps.
+
+The normal-jump operator ``D`` (E_int, F) is applied matrix-free on the interior edges: for an
+edge with faces ``a < b``, ``(D X)_e = l_e (X_a - X_b)``. All functions are batched over a
+packed mesh batch; per-mesh parameters arrive already gathered to edges or faces.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+from ..ops.geometry import edge_lengths, face_normals
+from ..structures.meshes import Meshes
+
+
+@dataclass(frozen=True)
+class JumpOperator:
+    """Matrix-free ``D = diag(l) D̄`` over the interior edges of a packed batch.
+
+    Attributes:
+        face_a, face_b: (E_int,) long, the two faces of each interior edge (``a < b``).
+        lengths: (E_int,) edge lengths ``l_e`` (frozen; no autograd).
+        n_faces: total faces F of the batch.
+    """
+
+    face_a: torch.Tensor
+    face_b: torch.Tensor
+    lengths: torch.Tensor
+    n_faces: int
+
+    def apply(self, X: torch.Tensor) -> torch.Tensor:
+        """(E_int, k) ``D X`` for face data X (F, k)."""
+        return self.lengths[:, None] * (X[self.face_a] - X[self.face_b])
+
+    def adjoint(self, Y: torch.Tensor) -> torch.Tensor:
+        """(F, k) ``Dᵀ Y`` for edge data Y (E_int, k)."""
+        w = self.lengths[:, None] * Y
+        out = Y.new_zeros(self.n_faces, Y.shape[1])
+        return out.index_add_(0, self.face_a, w).index_add_(0, self.face_b, -w)
+
+    def gram_diagonal(self) -> torch.Tensor:
+        """(F,) diagonal of ``DᵀD``: the sum of ``l_e²`` over the interior edges of each face."""
+        sq = self.lengths ** 2
+        return sq.new_zeros(self.n_faces).index_add_(0, self.face_a, sq).index_add_(0, self.face_b, sq)
+
+
+def interior_edges(meshes: Meshes) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Interior edges of the batch: ``(edge_ids, face_a, face_b)``, each (E_int,) long, ``a < b``.
+
+    Boundary edges have a single face and a zero row of ``D``, so they are dropped.
+    """
+    ef = meshes.topology.edge_faces
+    ids = torch.nonzero(ef[:, 1] >= 0).reshape(-1)
+    pair = ef[ids]
+    return ids, pair.min(1).values, pair.max(1).values
+
+
+def jump_operator(verts: torch.Tensor, edges: torch.Tensor, face_a: torch.Tensor, face_b: torch.Tensor,
+                  n_faces: int) -> JumpOperator:
+    """``D`` with the edge lengths of ``verts`` (V, 3) for the interior ``edges`` (E_int, 2)."""
+    return JumpOperator(face_a, face_b, edge_lengths(verts.detach(), edges), n_faces)
+
+
+def mc_penalty(t: torch.Tensor, a: torch.Tensor | float) -> torch.Tensor:
+    """Minimax-concave penalty (thesis eq. 2.5), elementwise for ``t >= 0``:
+    ``-a/2 t² + sqrt(2a) t`` below ``sqrt(2/a)``, then the plateau 1."""
+    a = torch.as_tensor(a, dtype=t.dtype, device=t.device)
+    return torch.where(t < torch.sqrt(2 / a), -0.5 * a * t * t + torch.sqrt(2 * a) * t, torch.ones_like(t))
+
+
+def firm_threshold(r: torch.Tensor, alpha: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+    """Minimiser of ``phi(|t|; a) + alpha/2 |t - r|²`` per row (multivariate firm thresholding).
+
+    Requires ``alpha > a`` (strong convexity, thesis condition 2.22). The result is ``0`` for
+    ``|r| <= sqrt(2a)/alpha``, ``r`` for ``|r| >= sqrt(2/a)``, and
+    ``(alpha |r| - sqrt(2a)) / (alpha - a) * r / |r|`` in between.
+
+    Args:
+        r: (E, 3) points; alpha, a: (E,) positive.
+    Returns:
+        (E, 3).
+    """
+    norm = r.norm(dim=1)
+    nu = alpha / (alpha - a)
+    zeta = torch.sqrt(2 * a) / (alpha - a)
+    scale = (nu - zeta / norm.clamp(min=torch.finfo(r.dtype).tiny)).clamp(0, 1)
+    return torch.where(norm > 0, scale, 0.0)[:, None] * r
+
+
+def sharp_edge_mask(normals: torch.Tensor, face_a: torch.Tensor, face_b: torch.Tensor,
+                    threshold_deg: torch.Tensor | float) -> torch.Tensor:
+    """(E_int,) bool ``M_E`` of thesis eq. 2.3: the angle between the unit normals (F, 3) of the
+    two faces exceeds ``threshold_deg`` (degrees, scalar or (E_int,))."""
+    cos = (normals[face_a] * normals[face_b]).sum(1).clamp(-1, 1)
+    return torch.acos(cos) > torch.as_tensor(threshold_deg, dtype=cos.dtype, device=cos.device) * (math.pi / 180)
+
+
+def restoration_energy(verts: torch.Tensor, target: torch.Tensor, faces: torch.Tensor, D: JumpOperator,
+                       vertex_mask: torch.Tensor, edge_mask: torch.Tensor, lam: torch.Tensor, a: torch.Tensor,
+                       vertex_batch: torch.Tensor, edge_batch: torch.Tensor, n_meshes: int) -> torch.Tensor:
+    """Per-mesh energy ``J`` of thesis eq. 2.4 (B,), with ``D``'s lengths from ``verts``:
+
+    ``lam/2 sum_i M_V,i |v_i - v0_i|² + sum_e [M_E,e phi(|(DN)_e|; a) + (1 - M_E,e) |(DN)_e|²]``.
+
+    Args:
+        verts, target: (V, 3); faces: (F, 3); vertex_mask: (V,) fidelity mask ``M_V``;
+        edge_mask: (E_int,) bool ``M_E``; lam: (V,) per vertex; a: (E_int,) per edge;
+        vertex_batch (V,), edge_batch (E_int,): mesh of each vertex / interior edge.
+    """
+    fidelity = 0.5 * lam * vertex_mask * ((verts - target) ** 2).sum(1)
+    jump = D.apply(face_normals(verts, faces)).norm(dim=1)
+    reg = torch.where(edge_mask, mc_penalty(jump, a), jump ** 2)
+    out = verts.new_zeros(n_meshes).index_add_(0, vertex_batch, fidelity)
+    return out.index_add_(0, edge_batch, reg)

@@ -1,0 +1,111 @@
+"""Restoration runs: scale normalisation around the ADMM, and the denoising entry point.
+
+Each mesh is centred at its vertex centroid and scaled to a unit mean edge length (of its
+initial vertices) before the solve, and mapped back afterwards, so parameters are scale-free.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+
+from ..errors import InputError
+from ..loop import RunResult, run
+from ..ops.geometry import mean_edge_length
+from ..structures.meshes import Meshes, check_meshes
+from .admm import Problem, RestorationScheme
+from .params import RestorationParams, load_params
+
+
+@dataclass(frozen=True)
+class RestorationResult:
+    """Output of :func:`restore`.
+
+    Attributes:
+        meshes: restored batch (same topology as the input), original units.
+        run: the loop's :class:`~torchsurf.loop.RunResult` (history of ``J`` and residuals,
+            in normalised units; final state, stop reason).
+        sharp_edges: (E_int,) bool final ``M_E`` on the interior edges.
+        params: the parameters of each mesh.
+        iterations: (B,) ADMM iterations done per mesh.
+    """
+
+    meshes: Meshes
+    run: RunResult
+    sharp_edges: torch.Tensor
+    params: list[RestorationParams]
+    iterations: torch.Tensor
+
+
+def _params_per_mesh(params, n: int) -> list[RestorationParams]:
+    if isinstance(params, (list, tuple)):
+        if len(params) != n:
+            raise InputError(f"got {len(params)} parameter sets for a batch of {n} meshes")
+        return [load_params(p) for p in params]
+    return [load_params(params)] * n
+
+
+def _checked_rows(x, rows: int, cols: int | None, like: torch.Tensor, name: str) -> torch.Tensor:
+    x = torch.as_tensor(x, device=like.device)
+    shape = (rows,) if cols is None else (rows, cols)
+    if tuple(x.shape) != shape:
+        raise InputError(f"{name} must have shape {shape}, got {tuple(x.shape)}")
+    if x.is_floating_point() and not bool(torch.isfinite(x).all()):
+        raise InputError(f"{name} has NaN or infinite entries")
+    return x
+
+
+def restore(meshes: Meshes, params: RestorationParams | str | Sequence = None, *, target=None,
+            vertex_mask=None, edge_lock=None, progress: bool = False, callbacks=(), time_budget=None
+            ) -> RestorationResult:
+    """Minimise the restoration energy (thesis eq. 2.4) by ADMM, one problem per mesh of the batch.
+
+    Args:
+        meshes: batch; its vertices are the initial iterate ``V^(0)`` (float64 advised).
+        params: one :class:`RestorationParams`, preset name or YAML path for all meshes, or a
+            sequence with one per mesh (default: preset ``"denoise-gaussian"``).
+        target: (V, 3) fidelity target ``V_0`` (default: the input vertices).
+        vertex_mask: (V,) fidelity mask ``M_V`` in [0, 1] (default 1: pure denoising).
+        edge_lock: (E,) integers over ``meshes.topology.edges``: -1 free (sharp-edge test), 0
+            forced smooth (e.g. inside holes), 1 forced sharp (default: all free).
+        progress: tqdm bar; callbacks, time_budget: passed to :func:`torchsurf.loop.run`.
+
+    Returns:
+        :class:`RestorationResult`.
+    """
+    check_meshes(meshes, "restore")
+    plist = _params_per_mesh(params, len(meshes))
+    v = meshes.verts_packed().detach()
+    target = v if target is None else _checked_rows(target, v.shape[0], 3, v, "target").to(v.dtype)
+    mask = (torch.ones_like(v[:, 0]) if vertex_mask is None
+            else _checked_rows(vertex_mask, v.shape[0], None, v, "vertex_mask").to(v.dtype))
+    if bool(((mask < 0) | (mask > 1)).any()):
+        raise InputError("vertex_mask entries must lie in [0, 1]")
+    n_edges = meshes.topology.n_edges
+    lock = (torch.full((n_edges,), -1, dtype=torch.long, device=v.device) if edge_lock is None
+            else _checked_rows(edge_lock, n_edges, None, v, "edge_lock").long())
+    if bool(((lock < -1) | (lock > 1)).any()):
+        raise InputError("edge_lock entries must be -1 (free), 0 (smooth) or 1 (sharp)")
+
+    vb, n = meshes.vertex_batch, len(meshes)
+    counts = meshes.num_verts_per_mesh().to(v.dtype)
+    center = v.new_zeros(n, 3).index_add_(0, vb, v) / counts[:, None]
+    scale = mean_edge_length(v, meshes.topology, meshes.edge_batch, n)
+    if bool((scale <= 0).any()):
+        raise InputError("a mesh has zero mean edge length; nothing to restore")
+    normal = (v - center[vb]) / scale[vb, None]
+    problem = Problem(meshes.with_verts(normal), (target - center[vb]) / scale[vb, None], mask, lock)
+    scheme = RestorationScheme(problem, plist)
+    result = run(scheme, max_iter=max(p.max_iter for p in plist), tol=min(p.tol for p in plist),
+                 progress=progress, callbacks=callbacks, time_budget=time_budget)
+    out = result.state["verts"] * scale[vb, None] + center[vb]
+    return RestorationResult(meshes.with_verts(out), result, result.state["sharp"], plist,
+                             result.state["count"].long())
+
+
+def denoise(meshes: Meshes, params: RestorationParams | str | Sequence = "denoise-gaussian", **kwargs
+            ) -> RestorationResult:
+    """Feature-aware denoising (spec §3): ``M_V = 1``, ``M_E`` from the noisy input; see :func:`restore`."""
+    return restore(meshes, params, **kwargs)
