@@ -6,6 +6,10 @@ from pathlib import Path
 import pytest
 import torch
 
+# Tests run one intra-op thread: small tensors gain nothing from more, and a shared or loaded
+# machine stalls badly when torch's threads oversubscribe its cores.
+torch.set_num_threads(1)
+
 DATA = Path(os.environ.get("TORCHSURF_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 MESH_DIR = DATA / "meshes"
 SHARED_MESHES = sorted(MESH_DIR.glob("*")) if MESH_DIR.is_dir() else []

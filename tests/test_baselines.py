@@ -22,15 +22,6 @@ FANDISK = DATA / "denoising" / "Fandisk0.3"
 BNF_FANDISK_CPP = 1.61e-2  # denoising-peers.md: GuidedDenoising C++ BNF, default parameters (rad^2)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """The test machine is shared: one intra-op thread avoids oversubscription stalls."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def seeded(seed):
     return torch.Generator().manual_seed(seed)
 

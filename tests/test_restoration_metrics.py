@@ -24,15 +24,6 @@ from torchsurf.restoration.noise import add_noise, noise_sigma
 FANDISK = DATA / "denoising" / "Fandisk0.3"
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """The test machine is shared: one intra-op thread avoids oversubscription stalls."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def rotation(axis, theta):
     """(3, 3) rotation by ``theta`` about the unit vector ``axis`` (Rodrigues)."""
     k = torch.as_tensor(axis, dtype=torch.float64)

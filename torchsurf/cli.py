@@ -1,4 +1,5 @@
-"""``torchsurf`` command line: ``info`` (mesh report) and ``demo`` (the built-in default job).
+"""``torchsurf`` command line: ``info`` (mesh report), ``demo`` (the built-in default job) and
+the restoration commands ``denoise``, ``fill-holes`` and ``complete``.
 
 Bad input exits with status 2 and a single line on stderr, never a traceback.
 """
@@ -46,6 +47,31 @@ def _demo(args) -> int:
     return 0
 
 
+def _restoration(args) -> int:
+    from .restoration.commands import run_command
+
+    run_command(args)
+    return 0
+
+
+def _add_restoration(sub, name: str, help_text: str, preset: str, inputs: tuple[str, ...]):
+    p = sub.add_parser(name, help=help_text)
+    for arg in inputs:
+        p.add_argument(arg, help="input mesh (OBJ, PLY, STL, OFF)" if arg == "mesh" else "aligned template patch")
+    p.add_argument("out", help="output mesh path")
+    p.add_argument("--config", default=preset, help=f"preset name or YAML file (default: {preset}; see configs/)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                   help="override one parameter, e.g. --set lam=0.5 (repeatable)")
+    p.add_argument("--report", metavar="JSON", help="write energies, residuals, iterations and time as JSON")
+    p.add_argument("--render", metavar="PNG", help="write a before/after render coloured by mean curvature")
+    p.add_argument("--reference", metavar="MESH", help="ground-truth mesh (same connectivity as the output): "
+                   "adds MSAE, mean angle, E_V and Hausdorff to the report")
+    p.add_argument("--overwrite", action="store_true", help="replace existing outputs (never an input)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_restoration, command=name)
+    return p
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="torchsurf", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -56,12 +82,24 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("--allow", nargs="*", default=[], metavar="PROBLEM",
                       help="defects that do not make the exit status non-zero")
     info.set_defaults(func=_info)
-    demo = sub.add_parser("demo", help="operators, curvature and implicit smoothing on built-in meshes")
-    demo.add_argument("--out", default="torchsurf-demo", help="output folder (default: torchsurf-demo)")
-    demo.add_argument("--config", default=None, help="TOML file overriding the defaults (see configs/demo.toml)")
+    demo = sub.add_parser("demo", help="denoise a noisy CAD-like box made in code (metrics, renders)")
+    demo.add_argument("--out", default="out", help="output folder (default: ./out)")
+    demo.add_argument("--config", default=None, help="YAML file overriding the defaults (see configs/demo.yaml)")
     demo.add_argument("--overwrite", action="store_true", help="replace earlier demo outputs")
     demo.add_argument("--quiet", action="store_true", help="no progress bars")
     demo.set_defaults(func=_demo)
+    _add_restoration(sub, "denoise", "feature-aware denoising (thesis ch. 2, ADMM)", "denoise-gaussian", ("mesh",))
+    holes = _add_restoration(sub, "fill-holes", "close boundary loops with faired patches, then restore",
+                             "fill-holes", ("mesh",))
+    holes.add_argument("--loops", type=int, nargs="+", metavar="K", help="boundary loops to fill (default: all)")
+    holes.add_argument("--keep-longest-open", action="store_true", help="leave the longest loop (outer border) open")
+    comp = _add_restoration(sub, "complete", "replace a region (or fill a hole) with an aligned template patch",
+                            "complete", ("mesh", "patch"))
+    comp.add_argument("--region", metavar="TXT", help="file of face indices to replace (default: the mesh has a hole)")
+    comp.add_argument("--loop", type=int, help="with no --region: the boundary loop of the hole (default: the only one)")
+    comp.add_argument("--strip", choices=("adaptive", "smooth", "sharp"), default="adaptive",
+                      help="sharp-edge mask on the seam strip (default: adaptive)")
+    comp.add_argument("--strip-rings", type=int, default=2, help="strip width in face rings (default 2)")
     return parser
 
 

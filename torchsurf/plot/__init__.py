@@ -2,6 +2,6 @@
 global state is left alone). Every figure is written atomically to a PNG."""
 
 from .convergence import plot_convergence
-from .render import render_mesh
+from .render import render_mesh, render_meshes
 
-__all__ = ["plot_convergence", "render_mesh"]
+__all__ = ["plot_convergence", "render_mesh", "render_meshes"]

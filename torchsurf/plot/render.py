@@ -155,6 +155,92 @@ def render_mesh(vertices: ArrayLike, faces: ArrayLike, path: Union[str, os.PathL
     """
     v, f = _check_mesh(vertices, faces)
     face_val = None if values is None else _face_values(values, v.shape[0], f, values_on)
+    cmap_obj = _colormap(cmap) if face_val is not None else None
+    norm_c = None if face_val is None else _colour_range([face_val], vmin, vmax)
+    fig = _figure(size, dpi)
+    fig.patch.set_facecolor(background)
+    show_bar = face_val is not None and colorbar
+    top = 0.93 if title else 1.0
+    _draw(fig, (0.0, 0.0, 0.84 if show_bar else 1.0, top), v, f, face_val, cmap_obj, norm_c, view=view,
+          light=light, ambient=ambient, cull_backfaces=cull_backfaces, color=color, nan_color=nan_color,
+          background=background)
+    if show_bar:
+        _colorbar(fig, (0.86, 0.15, 0.03, 0.7 * top), norm_c, cmap_obj, colorbar_label)
+    if title:
+        fig.suptitle(title, y=0.985)
+    return _save(fig, path, overwrite, dpi)
+
+
+def render_meshes(panels: Sequence[Tuple[ArrayLike, ArrayLike, Optional[ArrayLike]]], path: Union[str, os.PathLike],
+                  *, titles: Optional[Sequence[str]] = None, cmap: Union[str, Colormap] = "viridis",
+                  view: Tuple[float, float] = (25.0, -60.0), panel_size: Tuple[int, int] = (600, 600), dpi: int = 100,
+                  vmin: Optional[float] = None, vmax: Optional[float] = None, colorbar_label: Optional[str] = None,
+                  title: Optional[str] = None, overwrite: bool = False, **style) -> Path:
+    """Several meshes side by side in one PNG (e.g. before / after), coloured on one shared range.
+
+    Args:
+        panels: ``(vertices (V, 3), faces (F, 3), values (V,) | (F,) | None)`` per panel.
+        titles: one caption per panel.
+        panel_size: pixels of each panel; the colour bar adds a strip on the right.
+        style: ``light``, ``ambient``, ``cull_backfaces``, ``color``, ``nan_color``,
+            ``background`` as in :func:`render_mesh`.
+        Other arguments as in :func:`render_mesh`; ``vmin``/``vmax`` default to the range of all panels.
+    """
+    if not panels:
+        raise InputError("render_meshes needs at least one panel")
+    if titles is not None and len(titles) != len(panels):
+        raise InputError(f"got {len(titles)} titles for {len(panels)} panels")
+    unknown = sorted(set(style) - {"light", "ambient", "cull_backfaces", "color", "nan_color", "background"})
+    if unknown:
+        raise InputError(f"render_meshes got unknown style options {unknown}")
+    meshes = []
+    for vertices, faces, values in panels:
+        v, f = _check_mesh(vertices, faces)
+        meshes.append((v, f, None if values is None else _face_values(values, v.shape[0], f, "auto")))
+    coloured = [fv for _, _, fv in meshes if fv is not None]
+    cmap_obj = _colormap(cmap) if coloured else None
+    norm_c = _colour_range(coloured, vmin, vmax) if coloured else None
+    n = len(meshes)
+    bar_w = 0.12 if coloured else 0.0
+    width = n + bar_w
+    fig = _figure((int(panel_size[0] * width), panel_size[1]), dpi)
+    fig.patch.set_facecolor(style.get("background", "white"))
+    top = 0.9 if (titles or title) else 1.0
+    for i, (v, f, fv) in enumerate(meshes):
+        ax = _draw(fig, (i / width, 0.0, 1 / width, top * (0.94 if titles else 1.0)), v, f, fv, cmap_obj, norm_c,
+                   view=view, **style)
+        if titles:
+            ax.set_title(titles[i], fontsize=11)
+    if coloured:
+        _colorbar(fig, ((n + 0.02) / width, 0.15, 0.03 / width * n ** 0.5, 0.7 * top), norm_c, cmap_obj,
+                  colorbar_label)
+    if title:
+        fig.suptitle(title, y=0.985)
+    return _save(fig, path, overwrite, dpi)
+
+
+def _colour_range(face_values: Sequence[np.ndarray], vmin, vmax) -> Normalize:
+    finite = np.concatenate([fv[np.isfinite(fv)] for fv in face_values])
+    lo = float(vmin) if vmin is not None else (float(finite.min()) if finite.size else 0.0)
+    hi = float(vmax) if vmax is not None else (float(finite.max()) if finite.size else 1.0)
+    if not (np.isfinite(lo) and np.isfinite(hi)) or lo > hi:
+        raise InputError(f"colour range vmin={lo}, vmax={hi} is invalid")
+    if lo == hi:
+        pad = 0.5 * max(abs(lo), 1.0)
+        lo, hi = lo - pad, hi + pad
+    return Normalize(lo, hi)
+
+
+def _colorbar(fig, rect, norm_c: Normalize, cmap_obj: Colormap, label: Optional[str]) -> None:
+    bar = fig.colorbar(ScalarMappable(norm=norm_c, cmap=cmap_obj), cax=fig.add_axes(rect))
+    if label:
+        bar.set_label(label)
+
+
+def _draw(fig, rect, v: np.ndarray, f: np.ndarray, face_val: Optional[np.ndarray], cmap_obj, norm_c, *,
+          view=(25.0, -60.0), light=(-0.4, 0.6, 1.0), ambient: float = 0.25, cull_backfaces: bool = False,
+          color="#c3ccd9", nan_color="0.55", background="white"):
+    """Draw one flat-shaded mesh into a new axes at ``rect`` of ``fig``; returns the axes."""
     cam = _camera(view)
     li = np.asarray(light, dtype=np.float64).reshape(-1)
     if li.shape != (3,) or not np.isfinite(li).all() or not np.linalg.norm(li) > 0:
@@ -162,7 +248,6 @@ def render_mesh(vertices: ArrayLike, faces: ArrayLike, path: Union[str, os.PathL
     li = li / np.linalg.norm(li)
     if not 0.0 <= float(ambient) <= 1.0:
         raise InputError(f"ambient must be in [0, 1], got {ambient!r}")
-    cmap_obj = _colormap(cmap) if face_val is not None else None
 
     # view coordinates: x right, y up, z toward the viewer (orthographic)
     p = (v - 0.5 * (v.min(axis=0) + v.max(axis=0))) @ cam.T
@@ -170,26 +255,14 @@ def render_mesh(vertices: ArrayLike, faces: ArrayLike, path: Union[str, os.PathL
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     norm = np.linalg.norm(n, axis=1, keepdims=True)
     n = np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
-    keep = np.ones(f.shape[0], dtype=bool)
-    if cull_backfaces:
-        keep = n[:, 2] > 0
+    keep = n[:, 2] > 0 if cull_backfaces else np.ones(f.shape[0], dtype=bool)
     n = np.where(n[:, 2:3] < 0, -n, n)                          # light the side facing the viewer
     shade = ambient + (1.0 - ambient) * np.clip(n @ li, 0.0, 1.0)
 
     if face_val is None:
         rgb = np.broadcast_to(np.asarray(to_rgb(color)), (f.shape[0], 3))
-        norm_c = None
     else:
-        finite = face_val[np.isfinite(face_val)]
-        lo = float(vmin) if vmin is not None else (float(finite.min()) if finite.size else 0.0)
-        hi = float(vmax) if vmax is not None else (float(finite.max()) if finite.size else 1.0)
-        if not (np.isfinite(lo) and np.isfinite(hi)) or lo > hi:
-            raise InputError(f"colour range vmin={lo}, vmax={hi} is invalid")
-        if lo == hi:
-            pad = 0.5 * max(abs(lo), 1.0)
-            lo, hi = lo - pad, hi + pad
-        norm_c = Normalize(lo, hi)
-        rgb = cmap_obj(norm_c(np.nan_to_num(face_val, nan=lo)))[:, :3]
+        rgb = cmap_obj(norm_c(np.nan_to_num(face_val, nan=norm_c.vmin)))[:, :3]
         rgb = np.where(np.isfinite(face_val)[:, None], rgb, np.asarray(to_rgb(nan_color)))
     rgb = np.clip(rgb * shade[:, None], 0.0, 1.0)
 
@@ -197,17 +270,10 @@ def render_mesh(vertices: ArrayLike, faces: ArrayLike, path: Union[str, os.PathL
     order = idx[np.argsort(tri[idx, :, 2].mean(axis=1), kind="stable")]   # far to near
     polys = tri[order, :, :2]
     fc = np.concatenate([rgb[order], np.ones((order.size, 1))], axis=1)
-
-    fig = _figure(size, dpi)
-    fig.patch.set_facecolor(background)
-    show_bar = face_val is not None and colorbar
-    w_frac = 0.84 if show_bar else 1.0
-    top = 0.93 if title else 1.0
-    ax = fig.add_axes((0.0, 0.0, w_frac, top))
+    ax = fig.add_axes(rect)
     ax.set_facecolor(background)
     # edges in the face colour hide the hairline seams antialiasing leaves between polygons
-    ax.add_collection(PolyCollection(polys, facecolors=fc, edgecolors=fc, linewidths=0.3,
-                                     antialiaseds=True))
+    ax.add_collection(PolyCollection(polys, facecolors=fc, edgecolors=fc, linewidths=0.3, antialiaseds=True))
     xy = p[np.unique(f[idx])][:, :2] if idx.size else p[:, :2]
     lo_xy, hi_xy = xy.min(axis=0), xy.max(axis=0)
     pad = 0.04 * max(float((hi_xy - lo_xy).max()), 1e-12)
@@ -215,11 +281,4 @@ def render_mesh(vertices: ArrayLike, faces: ArrayLike, path: Union[str, os.PathL
     ax.set_ylim(lo_xy[1] - pad, hi_xy[1] + pad)
     ax.set_aspect("equal", adjustable="box")
     ax.axis("off")
-    if show_bar:
-        cax = fig.add_axes((0.86, 0.15, 0.03, 0.7 * top))
-        bar = fig.colorbar(ScalarMappable(norm=norm_c, cmap=cmap_obj), cax=cax)
-        if colorbar_label:
-            bar.set_label(colorbar_label)
-    if title:
-        fig.suptitle(title, y=0.985)
-    return _save(fig, path, overwrite, dpi)
+    return ax

@@ -141,6 +141,15 @@ class RestorationScheme(Scheme):
         out = verts.new_zeros(self.n_items).index_add_(0, self.vb, fid)
         return out.index_add_(0, self.fb, (z * face_normals(verts, self.faces)).sum(1))
 
+    def _vstep_change(self, verts: torch.Tensor, trial: torch.Tensor, normals: torch.Tensor, z: torch.Tensor
+                      ) -> torch.Tensor:
+        """(B,) ``J_V(trial) - J_V(verts)`` summed from per-vertex and per-face differences, which
+        keeps the Armijo test exact where the totals would cancel (``normals``: ``N(verts)``)."""
+        pb = self.problem
+        fid = 0.5 * self.lam * pb.vertex_mask * ((trial - verts) * (trial + verts - 2 * pb.target)).sum(1)
+        out = verts.new_zeros(self.n_items).index_add_(0, self.vb, fid)
+        return out.index_add_(0, self.fb, (z * (face_normals(trial, self.faces) - normals)).sum(1))
+
     def vstep_gradient(self, verts: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(J_V (B,), grad (V, 3))`` by autograd; ``z`` (F, 3) is ``rho2 - beta2 N``."""
         with torch.enable_grad():
@@ -157,7 +166,8 @@ class RestorationScheme(Scheme):
         """
         p = self.p0
         for _ in range(p.gd_steps):
-            energy, grad = self.vstep_gradient(verts, z)
+            _, grad = self.vstep_gradient(verts, z)
+            normals = face_normals(verts, self.faces)
             gsq = item_norm(grad, self.vb, self.n_items) ** 2
             trial_step = torch.minimum(2 * step, torch.full_like(step, p.step_max))
             pending = active & (gsq > 0)
@@ -166,7 +176,7 @@ class RestorationScheme(Scheme):
                 if not bool(pending.any()):
                     break
                 trial = verts - (trial_step * pending)[self.vb, None] * grad
-                ok = self._vstep_energy(trial, z) <= energy - p.armijo_c1 * trial_step * gsq
+                ok = self._vstep_change(verts, trial, normals, z) <= -p.armijo_c1 * trial_step * gsq
                 accept = pending & ok
                 new = torch.where(accept[self.vb, None], trial, new)
                 step = torch.where(accept, trial_step, step)

@@ -39,8 +39,8 @@ from ..structures.meshes import Meshes, check_meshes
 from ..structures.topology import Topology
 
 #: Loops with more vertices than this are triangulated by ear clipping instead of the O(n^3)
-#: dynamic programme (about 1 s and 10 MB at this size).
-DP_MAX_LOOP = 500
+#: dynamic programme (about 1 s and a few MB at this size on one CPU core; 4-5 s at 500).
+DP_MAX_LOOP = 300
 #: Liepa's density factor: a triangle is split when its centroid is farther than
 #: ``scale / DENSITY`` from each corner.
 DENSITY = math.sqrt(2.0)
@@ -293,10 +293,14 @@ def _corner_angle(p: list, apex: int, u: int, v: int) -> float:
 
 
 def _relax(pos: np.ndarray, tri: np.ndarray, n_rim: int, forbidden: set) -> np.ndarray:
-    """Lawson flips towards a Delaunay-like patch: flip an interior edge when its two opposite
-    angles sum to more than pi, the flip lowers that sum, and the two new faces neither fold
-    against each other nor turn against the quad they replace (no degenerate or inverted face). Rim edges (one patch face) never flip; new edges avoid existing patch
-    edges and the mesh edges between rim vertices (``forbidden``, local indices < ``n_rim``)."""
+    """Lawson flips towards a Delaunay-like patch.
+
+    An interior edge flips when its two opposite angles sum to more than pi, the flip lowers
+    that sum, and the two new faces neither fold against each other nor turn against the quad
+    they replace (so no degenerate or inverted face appears). Rim edges (one patch face) never
+    flip; new edges avoid existing patch edges and the mesh edges between rim vertices
+    (``forbidden``, local indices < ``n_rim``).
+    """
     tri, p = tri.copy(), pos.tolist()
     he = {(int(f[c]), int(f[(c + 1) % 3])): fi for fi, f in enumerate(tri) for c in range(3)}
     queue = [(u, v) for (u, v) in he if u < v and (v, u) in he]
@@ -440,7 +444,9 @@ def close_holes(mesh: Meshes, loops: Sequence[int] | None = None, *, keep_longes
         keep_longest_open: with ``loops=None``, leave the longest loop (by length) open, e.g.
             the outer border of an open scan.
         fairing: ``"bilaplacian"`` (smooth join, uses two rings of the surrounding mesh) or
-            ``"harmonic"`` (membrane).
+            ``"harmonic"`` (membrane). A loop whose bi-Laplacian fill folds (a patch face
+            turned by more than 90 degrees from its initial triangle, e.g. closing a flat
+            sheet's border) is re-faired harmonically.
         weights: ``"uniform"`` umbrella operator ``L = I - D^-1 W`` (``K = L^2``) or
             ``"cotan"`` (``K = C M^-1 C``, resp. ``C``, evaluated at the uniform solution).
         density: Liepa's factor alpha; larger gives a denser patch.
@@ -465,7 +471,9 @@ def close_holes(mesh: Meshes, loops: Sequence[int] | None = None, *, keep_longes
     faces, edges = mesh.faces_packed().cpu().numpy(), topo.edges.cpu().numpy()
     chosen = _select_loops(topo, verts, loops, keep_longest_open)
     scale = _vertex_scale(verts, edges)
-    new_verts, new_faces, vert_loop, face_loop = [verts], [faces], [np.full(len(verts), -1)], [np.full(len(faces), -1)]
+    # per vertex / face: the index of the loop whose patch it belongs to, -1 for the input
+    new_verts, new_faces = [verts], [faces]
+    vert_loop, face_loop = [np.full(len(verts), -1)], [np.full(len(faces), -1)]
     n_total = len(verts)
     for j, loop in enumerate(chosen):
         lp = loop.cpu().numpy()
@@ -506,17 +514,17 @@ def damaged_edges(meshes: Meshes, vertex_mask: torch.Tensor) -> torch.Tensor:
 
 
 def point_triangle_distance(points: torch.Tensor, verts: torch.Tensor, faces: torch.Tensor,
-                            chunk: int = 1024) -> torch.Tensor:
+                            block: int = 2 ** 22) -> torch.Tensor:
     """(P,) exact Euclidean distance from each point (P, 3) to the surface ``verts`` (R, 3),
     ``faces`` (T, 3): the projection onto a triangle's plane when it falls inside the triangle,
-    else the nearest point of its three edges. Vectorised over (points x triangles) in chunks
-    of ``chunk`` points."""
+    else the nearest point of its three edges. Vectorised over (points x triangles), about
+    ``block`` pairs at a time."""
     tri = verts[faces]  # (T, 3 corners, 3)
     a, b, c = tri.unbind(1)
     normal = torch.linalg.cross(b - a, c - a, dim=1)
     n2 = (normal * normal).sum(1)
     out = []
-    for p in points.split(chunk):
+    for p in points.split(max(1, block // max(len(faces), 1))):
         q = p[:, None, :]  # (P, 1, 3)
         seg = torch.stack([_segment_distance(q, s, e) for s, e in ((a, b), (b, c), (c, a))]).amin(0)
         ap = q - a

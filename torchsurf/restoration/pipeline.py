@@ -28,15 +28,40 @@ class RestorationResult:
         run: the loop's :class:`~torchsurf.loop.RunResult` (history of ``J`` and residuals,
             in normalised units; final state, stop reason).
         sharp_edges: (E_int,) bool final ``M_E`` on the interior edges.
+        edge_batch: (E_int,) mesh of each interior edge.
         params: the parameters of each mesh.
-        iterations: (B,) ADMM iterations done per mesh.
     """
 
     meshes: Meshes
     run: RunResult
     sharp_edges: torch.Tensor
     params: list[RestorationParams]
-    iterations: torch.Tensor
+    edge_batch: torch.Tensor
+
+    @property
+    def iterations(self) -> torch.Tensor:
+        """(B,) ADMM iterations done per mesh."""
+        return self.run.iterations
+
+    def report(self) -> dict:
+        """JSON-ready summary: per mesh iterations, final energy, primal residuals and the
+        energy / relative-change history (normalised units), plus the stop reason and time."""
+        hist, state = self.run.history, self.run.state
+        energies = hist.energies
+        return {
+            "stop_reason": self.run.stop_reason,
+            "seconds": self.run.elapsed,
+            "meshes": [{
+                "iterations": int(self.run.iterations[b]),
+                "converged": bool(self.run.converged[b]),
+                "energy_initial": float(hist.initial_energies[b]),
+                "energy": [float(e) for e in energies[:, b] if e == e],
+                "relative_change": [float(r) for r in hist.residuals[:, b] if r == r],
+                "primal_residual_t": float(state["res_t"][b]),
+                "primal_residual_n": float(state["res_n"][b]),
+                "sharp_edges": int(self.sharp_edges[self.edge_batch == b].sum()),
+            } for b in range(len(self.meshes))],
+        }
 
 
 def _params_per_mesh(params, n: int) -> list[RestorationParams]:
@@ -101,8 +126,7 @@ def restore(meshes: Meshes, params: RestorationParams | str | Sequence = None, *
     result = run(scheme, max_iter=max(p.max_iter for p in plist), tol=min(p.tol for p in plist),
                  progress=progress, callbacks=callbacks, time_budget=time_budget)
     out = result.state["verts"] * scale[vb, None] + center[vb]
-    return RestorationResult(meshes.with_verts(out), result, result.state["sharp"], plist,
-                             result.state["count"].long())
+    return RestorationResult(meshes.with_verts(out), result, result.state["sharp"], plist, scheme.eb)
 
 
 def denoise(meshes: Meshes, params: RestorationParams | str | Sequence = "denoise-gaussian", **kwargs

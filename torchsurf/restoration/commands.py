@@ -1,0 +1,109 @@
+"""The restoration commands of the CLI (``denoise``, ``fill-holes``, ``complete``).
+
+Every output path is checked before any work starts and written atomically at the end, so an
+interrupted run (Ctrl-C) leaves nothing partial and an input is never overwritten.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..atomic import atomic_path, check_output_path
+from ..errors import InputError
+from ..structures.meshes import Meshes
+from .params import load_params, parse_assignment
+
+
+def _outputs(args) -> list[Path]:
+    inputs = [args.mesh] + ([args.patch] if args.command == "complete" else [])
+    outs = [args.out] + [p for p in (args.report, args.render) if p]
+    if len({Path(p).expanduser().resolve() for p in outs}) != len(outs):
+        raise InputError("the output, --report and --render paths must differ")
+    return [check_output_path(p, args.overwrite, inputs) for p in outs]
+
+
+def _region(path: str, n_faces: int) -> torch.Tensor:
+    try:
+        ids = np.loadtxt(path, dtype=np.int64, ndmin=1)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: cannot read face indices ({exc})") from None
+    if ids.size == 0 or ids.min() < 0 or ids.max() >= n_faces:
+        raise InputError(f"{path}: face indices must lie in [0, {n_faces})")
+    mask = torch.zeros(n_faces, dtype=torch.bool)
+    mask[torch.as_tensor(ids)] = True
+    return mask
+
+
+def _restore(args, mesh: Meshes, params):
+    """Run the command's task; returns (input for the render, result, extra report fields)."""
+    from .pipeline import denoise
+    from .tasks import complete, fill_holes
+
+    kw = {"progress": not args.quiet}
+    if args.command == "denoise":
+        return mesh, denoise(mesh, params, **kw), {}
+    if args.command == "fill-holes":
+        out = fill_holes(mesh, params, loops=args.loops, keep_longest_open=args.keep_longest_open, **kw)
+        info = {"filled_loops": len(out.filling.loops), "patch_vertices": int(out.filling.patch_vertices.sum())}
+        return out.filling.meshes, out.result, info
+    patch = Meshes.load(args.patch)
+    region = None if args.region is None else _region(args.region, mesh.faces_packed().shape[0])
+    out = complete(mesh, patch, params, region_faces=region, loop=args.loop, strip=args.strip,
+                   strip_rings=args.strip_rings, **kw)
+    info = {"template_vertices": int(out.merge.template_vertices.sum()), "strip_vertices": int(out.merge.strip_vertices.sum())}
+    return out.merge.meshes, out.result, info
+
+
+def _reference_scores(path: str, restored: Meshes) -> dict:
+    from .metrics import hausdorff, mean_normal_angle, msae, vertex_error
+
+    ref = Meshes.load(path)
+    if not torch.equal(ref.faces_packed(), restored.faces_packed()):
+        raise InputError(f"{path}: the reference must have the output's connectivity (same faces)")
+    v, gt = restored.verts_packed(), ref.verts_packed()
+    surface = hausdorff(restored, ref)
+    return {"msae_rad2": float(msae(v, gt, ref)[0]), "mean_angle_deg": float(mean_normal_angle(v, gt, ref)[0]),
+            "E_V": float(vertex_error(v, gt, ref)[0]), "hausdorff_max": float(surface.max[0]),
+            "hausdorff_mean": float(surface.mean[0])}
+
+
+def run_command(args) -> None:
+    """Execute a parsed ``denoise`` / ``fill-holes`` / ``complete`` command line."""
+    paths = _outputs(args)
+    params = load_params(args.config, dict(parse_assignment(a) for a in args.overrides))
+    mesh = Meshes.load(args.mesh)
+    t0 = time.perf_counter()
+    before, result, info = _restore(args, mesh, params)
+    seconds = time.perf_counter() - t0
+    report = {"command": args.command, "input": str(args.mesh), "output": str(args.out),
+              "params": {"config": args.config, **dict(parse_assignment(a) for a in args.overrides)},
+              "seconds": seconds, **info, **result.report()}
+    if args.reference:
+        report["reference"] = _reference_scores(args.reference, result.meshes)
+    result.meshes.save(paths[0], overwrite=args.overwrite)
+    if args.report:
+        with atomic_path(args.report, overwrite=args.overwrite) as tmp:
+            tmp.write_text(json.dumps(report, indent=2))
+    if args.render:
+        _render(before, result.meshes, args.render, args.overwrite)
+    if not args.quiet:
+        m = report["meshes"][0]
+        print(f"{args.command}: {m['iterations']} iterations ({report['stop_reason']}), {seconds:.1f} s, "
+              f"energy {m['energy_initial']:.4g} -> {m['energy'][-1]:.4g}; wrote {args.out}")
+
+
+def _render(before: Meshes, after: Meshes, path: str, overwrite: bool) -> None:
+    from ..ops import mean_curvature
+    from ..plot import render_meshes
+
+    h0, h1 = mean_curvature(before), mean_curvature(after)
+    finite = h1[torch.isfinite(h1)].abs()
+    limit = float(torch.quantile(finite, 0.99)) if finite.numel() else 1.0
+    render_meshes([(before.verts_packed(), before.faces_packed(), h0), (after.verts_packed(), after.faces_packed(), h1)],
+                  path, titles=["before", "after"], cmap="coolwarm", vmin=-limit, vmax=limit or None,
+                  colorbar_label="mean curvature", overwrite=overwrite)
