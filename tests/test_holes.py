@@ -10,12 +10,8 @@ from torchsurf import Meshes, grid, icosphere
 from torchsurf.errors import InputError, MeshError
 from torchsurf.ops import corner_angles, dihedral_angles, edge_lengths, face_normals
 from torchsurf.restoration import holes
-from torchsurf.restoration.holes import (
-    close_holes,
-    cut_hole,
-    damaged_edges,
-    point_triangle_distance,
-)
+from torchsurf.restoration.holes import close_holes, cut_hole, damaged_edges
+from torchsurf.restoration.metrics import point_surface_distance
 from torchsurf.structures.summary import mesh_summary
 
 
@@ -31,7 +27,7 @@ def _fill_quality(cut, result) -> dict:
     v, f = m.verts_packed(), m.faces_packed()
     removed = cut.removed_verts
     diag = (removed.max(0).values - removed.min(0).values).norm()
-    dist = point_triangle_distance(v[result.patch_vertices], removed, cut.removed_faces)
+    dist = point_surface_distance(v[result.patch_vertices], removed, cut.removed_faces)
     n = face_normals(v, f)
     pf = result.patch_faces
     dots = (n[pf][:, None, :] * n[m.topology.face_adjacency[pf]]).sum(-1)
@@ -111,7 +107,7 @@ def test_planar_hole_stays_planar_and_outer_border_kept():
     assert len(loops) == 1 and loops[0].numel() == 4 * 14  # only the sheet's border is left
     patch = result.meshes.verts_packed()[result.patch_vertices]
     assert float(patch[:, 2].abs().max()) < 1e-12  # planar data: the fill is exactly planar
-    inside = point_triangle_distance(patch, cut.removed_verts, cut.removed_faces)
+    inside = point_surface_distance(patch, cut.removed_verts, cut.removed_faces)
     assert float(inside.max()) < 1e-12  # and inside the hole
     n = face_normals(result.meshes.verts_packed(), result.meshes.faces_packed())[result.patch_faces]
     assert float(n[:, 2].min()) > 0.999  # same side as the sheet: none flipped
@@ -223,33 +219,6 @@ def test_geodesic_cut_is_one_disk(sphere):
     assert len(cut.loops) == 1 and _euler(cut.meshes) == 1
     euclid = cut_hole(sphere, 3, 0.5)
     assert int(cut.removed_face_mask.sum()) < int(euclid.removed_face_mask.sum())  # geodesic ball is smaller
-
-
-def test_point_triangle_distance_regions():
-    verts = torch.tensor([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]], dtype=torch.float64)
-    faces = torch.tensor([[0, 1, 2]])
-    pts = torch.tensor([[0.2, 0.2, 0.5],     # above the interior: the height
-                        [-1.0, -1.0, 0.0],   # beyond vertex 0
-                        [0.5, -2.0, 1.0],    # beyond edge 0-1
-                        [1.0, 1.0, 0.0]], dtype=torch.float64)  # beyond the hypotenuse
-    d = point_triangle_distance(pts, verts, faces)
-    expected = torch.tensor([0.5, math.sqrt(2), math.sqrt(5), math.sqrt(0.5)], dtype=torch.float64)
-    assert torch.allclose(d, expected, atol=1e-12)
-    # against dense sampling of a random triangle pair: never above the sampled minimum, close to it
-    g = torch.Generator().manual_seed(0)
-    tv = torch.rand(6, 3, generator=g, dtype=torch.float64)
-    tf = torch.tensor([[0, 1, 2], [3, 4, 5]])
-    p = torch.rand(50, 3, generator=g, dtype=torch.float64) * 2 - 0.5
-    s = torch.linspace(0, 1, 201, dtype=torch.float64)
-    a, b = torch.meshgrid(s, s, indexing="ij")
-    keep = (a + b) <= 1
-    a, b = a[keep], b[keep]
-    tri = tv[tf]
-    samples = (tri[:, 0, None] + a[:, None] * (tri[:, 1] - tri[:, 0])[:, None]
-               + b[:, None] * (tri[:, 2] - tri[:, 0])[:, None]).reshape(-1, 3)
-    sampled = torch.cdist(p, samples).amin(1)
-    exact = point_triangle_distance(p, tv, tf)
-    assert bool((exact <= sampled + 1e-12).all()) and float((sampled - exact).max()) < 0.01
 
 
 def test_damaged_edges(sphere):

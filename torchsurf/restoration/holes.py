@@ -11,7 +11,7 @@ Liepa (2003, thesis ref. [74]):
    vertex fixed, so the fill joins the surrounding surface smoothly.
 
 :func:`cut_hole` removes a ball of faces to make test holes and returns the removed
-sub-surface; :func:`point_triangle_distance` measures a fill against it.
+sub-surface; :func:`~torchsurf.restoration.metrics.point_surface_distance` measures a fill against it.
 
 Conventions: one mesh per call (a batch of one), float64 geometry computed on the CPU and
 returned on the input's device; original vertices and faces keep their indices, new ones are
@@ -511,36 +511,6 @@ def damaged_edges(meshes: Meshes, vertex_mask: torch.Tensor) -> torch.Tensor:
                          f"{getattr(vertex_mask, 'dtype', type(vertex_mask).__name__)} "
                          f"{tuple(getattr(vertex_mask, 'shape', ()))}")
     return vertex_mask.to(meshes.device)[meshes.topology.edges].any(1)
-
-
-def point_triangle_distance(points: torch.Tensor, verts: torch.Tensor, faces: torch.Tensor,
-                            block: int = 2 ** 22) -> torch.Tensor:
-    """(P,) exact Euclidean distance from each point (P, 3) to the surface ``verts`` (R, 3),
-    ``faces`` (T, 3): the projection onto a triangle's plane when it falls inside the triangle,
-    else the nearest point of its three edges. Vectorised over (points x triangles), about
-    ``block`` pairs at a time."""
-    tri = verts[faces]  # (T, 3 corners, 3)
-    a, b, c = tri.unbind(1)
-    normal = torch.linalg.cross(b - a, c - a, dim=1)
-    n2 = (normal * normal).sum(1)
-    out = []
-    for p in points.split(max(1, block // max(len(faces), 1))):
-        q = p[:, None, :]  # (P, 1, 3)
-        seg = torch.stack([_segment_distance(q, s, e) for s, e in ((a, b), (b, c), (c, a))]).amin(0)
-        ap = q - a
-        inside = n2 > 0
-        for s, e in ((a, b), (b, c), (c, a)):  # same side of every edge as the normal
-            inside = inside & ((torch.linalg.cross((e - s).expand_as(q - s), q - s, dim=-1) * normal).sum(-1) >= 0)
-        plane = (ap * normal).sum(-1).abs() / n2.clamp(min=torch.finfo(n2.dtype).tiny).sqrt()
-        out.append(torch.where(inside, plane, seg).amin(1))
-    return torch.cat(out) if out else points.new_zeros(0)
-
-
-def _segment_distance(q: torch.Tensor, s: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
-    """(P, T) distance from points q (P, 1, 3) to segments s -> e (T, 3)."""
-    d = e - s
-    t = ((q - s) * d).sum(-1) / (d * d).sum(-1).clamp(min=torch.finfo(d.dtype).tiny)
-    return (q - s - t.clamp(0, 1)[..., None] * d).norm(dim=-1)
 
 
 def cut_hole(mesh: Meshes, center: int, radius: float, *, geodesic: bool = False) -> CutHole:

@@ -93,10 +93,12 @@ class RestorationParams:
         return from_mapping({**dataclasses.asdict(self), **changes}, "replace()")
 
 
-#: Named presets (normalised units). ``configs/<name>.yaml`` holds the same values.
+#: Named presets (normalised units). ``configs/<name>.yaml`` holds the same values. The
+#: denoising presets were chosen once per noise family on the shared GuidedDenoising pairs
+#: (``scripts/reproduce_fig2_7.py``); no per-mesh tuning.
 PRESETS: dict[str, dict] = {
-    "denoise-gaussian": {"lam": 0.3, "a": 5.0, "eps": 1.2, "beta2": 30.0, "max_iter": 100},
-    "denoise-impulsive": {"lam": 0.3, "a": 5.0, "eps": 1.2, "beta2": 30.0, "max_iter": 100},
+    "denoise-gaussian": {"lam": 0.3, "a": 1.5, "eps": 1.2, "beta2": 14.0, "threshold": 20.0, "max_iter": 100},
+    "denoise-impulsive": {"lam": 0.3, "a": 0.5, "eps": 1.1, "beta2": 12.0, "threshold": 15.0, "max_iter": 100},
     "fill-holes": {"lam": 1.0, "a": 5.0, "eps": 1.2, "beta2": 30.0, "max_iter": 100},
     "complete": {"lam": 1.0, "a": 5.0, "eps": 1.2, "beta2": 30.0, "max_iter": 100},
 }

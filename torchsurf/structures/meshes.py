@@ -102,8 +102,8 @@ class Meshes:
             return cls([v for v, _ in data], [f for _, f in data], **kwargs)
         except MeshError as exc:
             b = exc.mesh_index if exc.mesh_index is not None else 0
-            raise MeshError(exc.problem, f"{ps[b]}: {exc.args[0].split(': ', 1)[-1]}", exc.indices,
-                            exc.mesh_index) from None
+            message = exc.args[0].removeprefix(f"mesh {exc.mesh_index}: ")  # the path names the mesh
+            raise MeshError(exc.problem, f"{ps[b]}: {message}", exc.indices, exc.mesh_index) from None
 
     def save(self, paths: str | os.PathLike | Sequence[str | os.PathLike], overwrite: bool = False,
              inputs: tuple = ()) -> None:
