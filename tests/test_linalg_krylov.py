@@ -197,3 +197,26 @@ def test_callable_preconditioner_is_used():
     exact = spl.factorized(S.tocsc())  # a perfect preconditioner: converges in one iteration
     res = cg(from_scipy(S), B, preconditioner=lambda R: torch.from_numpy(exact(R.numpy())))
     assert res.iterations.tolist() == [1, 1]
+
+
+def test_grouped_cg_equals_separate_block_solves():
+    """Block-diagonal system of three grids of different sizes and shifts: each (block, column)
+    stops on its own tolerance, exactly as a solve of that block alone."""
+    blocks = [grid_laplacian(n, shift) for n, shift in ((6, 0.1), (9, 1.0), (4, 0.01))]
+    S = sp.block_diag(blocks).tocsr()
+    sizes = [b.shape[0] for b in blocks]
+    groups = torch.repeat_interleave(torch.arange(3), torch.tensor(sizes))
+    B = rhs(S.shape[0], 2, seed=3)
+    B[:sizes[0]] *= 1e4  # a large block must not loosen the others' tolerance
+    out = cg(from_scipy(S), B, rtol=1e-9, groups=groups)
+    assert out.iterations.shape == (3, 2) and bool(out.converged.all())
+    start = 0
+    for g, (block, n) in enumerate(zip(blocks, sizes)):
+        alone = cg(from_scipy(block), B[start:start + n], rtol=1e-9)
+        assert torch.allclose(out.solution[start:start + n], alone.solution, rtol=1e-12, atol=1e-12)
+        assert out.iterations[g].tolist() == alone.iterations.tolist()
+        start += n
+    ref = spl.spsolve(S.tocsc(), B.numpy())
+    assert np.allclose(out.solution.numpy(), ref, rtol=1e-7, atol=1e-7 * np.abs(ref).max())
+    with pytest.raises(InputError, match="groups must be"):
+        cg(from_scipy(S), B, groups=groups[:-1])

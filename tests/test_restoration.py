@@ -187,15 +187,20 @@ def test_denoising_a_noisy_box_cuts_msae_tenfold_and_the_energy():
     assert result.meshes.faces_packed().equal(f)
 
 
-def test_batch_equals_separate_runs():
-    parts = [box(6), icosphere(2), box(4, (1.0, 2.0, 0.5))]
-    noisy_parts = [(noisy(v, f, 0.2, seed=i), f) for i, (v, f) in enumerate(parts)]
-    params = [RestorationParams(a=1.0, beta2=10.0, max_iter=15, n_solver="direct", lam=lam) for lam in (0.1, 0.3, 1.0)]
+@pytest.mark.parametrize("solver", ["cg", "direct"])
+def test_batch_of_8_equals_separate_runs(solver):
+    """8 meshes of different sizes and per-mesh parameters in one call = 8 calls: per-mesh CG
+    recurrences, Armijo steps and stopping."""
+    parts = [box(3 + i) if i % 2 else icosphere(1 + i // 3) for i in range(8)]
+    noisy_parts = [(noisy(v, f, 0.0 if i == 5 else 0.2, seed=i), f) for i, (v, f) in enumerate(parts)]
+    params = [RestorationParams(a=1.0 + 0.1 * i, beta2=10.0, max_iter=15, n_solver=solver, lam=0.1 * (i + 1))
+              for i in range(8)]
     batch = restore(Meshes([p[0] for p in noisy_parts], [p[1] for p in noisy_parts]), params)
     for i, (v, f) in enumerate(noisy_parts):
         alone = restore(Meshes(v, f), params[i])
-        assert torch.allclose(batch.meshes.verts_list()[i], alone.meshes.verts_packed(), atol=1e-9)
+        assert torch.allclose(batch.meshes.verts_list()[i], alone.meshes.verts_packed(), rtol=0, atol=1e-10)
         assert int(batch.iterations[i]) == int(alone.iterations[0])
+    assert int(batch.iterations[5]) == 1 and int(batch.iterations[0]) == 15  # the clean box froze at once
 
 
 def test_rigid_motion_and_scale_equivariance():
@@ -242,3 +247,6 @@ def test_restore_rejects_bad_masks_and_targets():
         restore(m, edge_lock=torch.full((m.topology.n_edges,), 2))
     with pytest.raises(InputError, match="parameter sets"):
         restore(m, [RestorationParams()] * 2)
+    two = Meshes([v, v], [f, f])
+    with pytest.raises(InputError, match="max_iter must be the same for every mesh"):
+        restore(two, [RestorationParams(max_iter=5), RestorationParams(max_iter=6)])

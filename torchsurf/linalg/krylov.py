@@ -176,8 +176,12 @@ def _finish(name: str, pb: _Problem, X, iters, active, raise_on_fail: bool) -> K
 
 def cg(A, B: torch.Tensor, x0: torch.Tensor | None = None, rtol: float = 1e-10,
        atol: float = 0.0, maxiter: int | None = None, preconditioner="jacobi",
-       raise_on_fail: bool = True) -> KrylovResult:
+       raise_on_fail: bool = True, groups: torch.Tensor | None = None) -> KrylovResult:
     """Preconditioned conjugate gradients for a symmetric positive definite A, batched over columns.
+
+    With ``groups``, A must be block diagonal over the row groups (e.g. the meshes of a packed
+    batch) and every (group, column) pair runs its own recurrence: the result equals separate
+    solves of each block, up to rounding.
 
     Args:
         A: (n, n) SPD matrix: torch sparse COO/CSR tensor, :class:`SparseMatrix`, or a callable
@@ -190,6 +194,9 @@ def cg(A, B: torch.Tensor, x0: torch.Tensor | None = None, rtol: float = 1e-10,
         preconditioner: ``"jacobi"`` (inverse diagonal of A; needs an explicit matrix), ``None``,
             or a callable R -> M^-1 R on (n, k) blocks (M SPD).
         raise_on_fail: raise :class:`SolverError` when a column misses its tolerance.
+        groups: optional (n,) long block index of every row, in ``[0, G)``; the tolerances and
+            the result's per-column fields then hold per (group, column): ``iterations``,
+            ``residuals`` and ``converged`` are (G, k).
 
     Returns:
         :class:`KrylovResult`.
@@ -199,6 +206,8 @@ def cg(A, B: torch.Tensor, x0: torch.Tensor | None = None, rtol: float = 1e-10,
             no convergence within ``maxiter``.
         NonFiniteError: an iterate turned NaN or infinite (carries the iteration).
     """
+    if groups is not None:
+        return _grouped_cg(A, B, x0, rtol, atol, maxiter, preconditioner, raise_on_fail, groups)
     pb = _setup(A, B, x0, rtol, atol, maxiter, preconditioner, spd=True)
     op, M, X, tol = pb.op, pb.M, pb.X, pb.tol
     R = pb.B - op(X)
@@ -239,6 +248,61 @@ def cg(A, B: torch.Tensor, x0: torch.Tensor | None = None, rtol: float = 1e-10,
         P.mul_(beta).add_(Z)
         rz = rz_new
     return _finish("cg", pb, X, iters, active, raise_on_fail)
+
+
+def _grouped_cg(A, B, x0, rtol, atol, maxiter, preconditioner, raise_on_fail, groups) -> KrylovResult:
+    """:func:`cg` with one recurrence per (row group, column): the scalars are (G, k) segment
+    sums and are expanded back to the rows for the updates."""
+    pb = _setup(A, B, x0, rtol, atol, maxiter, preconditioner, spd=True)
+    if not isinstance(groups, torch.Tensor) or groups.shape != (pb.B.shape[0],) or groups.dtype != torch.long:
+        raise InputError(f"groups must be a ({pb.B.shape[0]},) long tensor")
+    n_groups = int(groups.max()) + 1 if groups.numel() else 0
+    groups = groups.to(pb.B.device)
+
+    def dot(U, V):
+        if n_groups == 1:  # a plain column sum is several times cheaper than the scatter
+            return (U * V).sum(0, keepdim=True)
+        return U.new_zeros(n_groups, U.shape[1]).index_add_(0, groups, U * V)
+
+    op, M, X = pb.op, pb.M, pb.X
+    bnorm = dot(pb.B, pb.B).sqrt()
+    tol = torch.clamp(rtol * bnorm, min=atol)
+    R = pb.B - op(X)
+    Z = M(R)
+    P = Z.clone()
+    rz = dot(R, Z)
+    active = dot(R, R).sqrt() > tol
+    iters = torch.zeros_like(active, dtype=torch.int64)
+    it, any_active = 0, bool(active.any())
+    while any_active and it < pb.maxiter:
+        it += 1
+        AP = op(P)
+        pAp = dot(P, AP)
+        alpha = torch.where(active, rz / pAp, 0.0)  # frozen (group, column) pairs take zero steps
+        X.addcmul_(P, alpha[groups])
+        R.addcmul_(AP, alpha[groups], value=-1)
+        rnorm = dot(R, R).sqrt()
+        iters += active
+        curvature = active & (pAp <= 0)
+        active = active & (rnorm > tol)
+        Z = M(R)
+        rz_new = dot(R, Z)
+        nonfinite = ~torch.isfinite(rnorm) | ~torch.isfinite(rz_new)
+        bad_curvature, bad_value, any_active = torch.stack([curvature.any(), nonfinite.any(), active.any()]).tolist()
+        if bad_curvature:
+            raise SolverError(f"cg broke down at iteration {it}: p^T A p <= 0, so A is not symmetric positive definite")
+        if bad_value:
+            raise NonFiniteError(it, "cg produced non-finite values")
+        beta = torch.where(active, rz_new / rz.clamp(min=torch.finfo(rz.dtype).tiny), 0.0)
+        P.mul_(beta[groups]).add_(Z)
+        rz = rz_new
+    rnorm = dot(pb.B - op(X), pb.B - op(X)).sqrt()
+    residuals = torch.where(bnorm > 0, rnorm / bnorm.clamp(min=torch.finfo(rnorm.dtype).tiny), rnorm)
+    if raise_on_fail and bool(active.any()):
+        raise SolverError(f"cg did not converge within maxiter={pb.maxiter} iterations for "
+                          f"{int(active.sum())} (group, column) pairs; raise maxiter or rtol")
+    solution = X[:, 0] if pb.vector else X.contiguous()
+    return KrylovResult(solution, iters, residuals, ~active)
 
 
 def bicgstab(A, B: torch.Tensor, x0: torch.Tensor | None = None, rtol: float = 1e-10,

@@ -39,15 +39,29 @@ def _safe_norm(x: torch.Tensor, dim: int = -1, keepdim: bool = False) -> torch.T
     return torch.where(pos, sq.clamp(min=torch.finfo(x.dtype).tiny).sqrt(), torch.zeros_like(sq))
 
 
+def rowdot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """(N,) row-wise dot product of (N, 3) tensors (columns summed explicitly: several times
+    faster than ``(a * b).sum(1)`` on the CPU for three columns)."""
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
+
+
+def gather_rows(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``x[index]`` for a long ``index`` of any shape (``index_select`` is ~2x faster than
+    advanced indexing on contiguous CPU tensors, and much slower on strided ones)."""
+    if not x.is_contiguous():
+        return x[index]
+    return x.index_select(0, index.reshape(-1)).view(*index.shape, *x.shape[1:])
+
+
 def face_corners(verts: torch.Tensor, faces: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Corner edge vectors: ``a[f,c] = v_{c+1} - v_c`` and ``b[f,c] = v_{c+2} - v_c``, (F, 3, 3)."""
-    p = verts[faces]  # (F, 3 corners, 3 xyz)
+    p = gather_rows(verts, faces)  # (F, 3 corners, 3 xyz)
     return p[:, NEXT.to(p.device)] - p, p[:, PREV.to(p.device)] - p
 
 
 def face_cross(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     """(F, 3) un-normalised normals ``(v1 - v0) x (v2 - v0)``; length = twice the area."""
-    p = verts[faces]
+    p = gather_rows(verts, faces)
     return torch.linalg.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], dim=1)
 
 

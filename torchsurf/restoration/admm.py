@@ -18,7 +18,7 @@ from ..errors import InputError
 from ..linalg import cg, solve
 from ..loop import Scheme, item_norm, relative_change
 from ..ops.assembly import Pattern, entry_pattern
-from ..ops.geometry import face_normals
+from ..ops.geometry import face_normals, rowdot
 from ..structures.meshes import Meshes
 from .energy import (
     JumpOperator,
@@ -70,7 +70,7 @@ class RestorationScheme(Scheme):
     def __init__(self, problem: Problem, params: Sequence[RestorationParams]):
         meshes = problem.meshes
         self.problem, self.params, self.n_items = problem, list(params), len(meshes)
-        shared = ("gd_steps", "n_solver", "cg_rtol", "cg_maxiter", "armijo_c1", "armijo_shrink",
+        shared = ("max_iter", "tol", "gd_steps", "n_solver", "cg_rtol", "cg_maxiter", "armijo_c1", "armijo_shrink",
                   "rho1_lengths", "refresh_from")
         for name in shared:
             if len({getattr(p, name) for p in self.params}) > 1:
@@ -131,24 +131,25 @@ class RestorationScheme(Scheme):
             diag = D.gram_diagonal() + c
             sol = cg(lambda X: D.adjoint(D.apply(X)) + c[:, None] * X, rhs, x0=guess, rtol=self.p0.cg_rtol,
                      maxiter=self.p0.cg_maxiter, preconditioner=lambda R: R / diag[:, None],
-                     raise_on_fail=False).solution
+                     raise_on_fail=False, groups=self.fb).solution
         return sol / sol.norm(dim=1, keepdim=True).clamp(min=torch.finfo(sol.dtype).tiny)
 
     def _vstep_energy(self, verts: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """(B,) ``J_V`` up to a constant: ``lam/2 |M_V (V - V_0)|² + <z, N(V)>`` (spec §2.4 c)."""
         pb = self.problem
-        fid = 0.5 * self.lam * pb.vertex_mask * ((verts - pb.target) ** 2).sum(1)
+        d = verts - pb.target
+        fid = 0.5 * self.lam * pb.vertex_mask * rowdot(d, d)
         out = verts.new_zeros(self.n_items).index_add_(0, self.vb, fid)
-        return out.index_add_(0, self.fb, (z * face_normals(verts, self.faces)).sum(1))
+        return out.index_add_(0, self.fb, rowdot(z, face_normals(verts, self.faces)))
 
     def _vstep_change(self, verts: torch.Tensor, trial: torch.Tensor, normals: torch.Tensor, z: torch.Tensor
                       ) -> torch.Tensor:
         """(B,) ``J_V(trial) - J_V(verts)`` summed from per-vertex and per-face differences, which
         keeps the Armijo test exact where the totals would cancel (``normals``: ``N(verts)``)."""
         pb = self.problem
-        fid = 0.5 * self.lam * pb.vertex_mask * ((trial - verts) * (trial + verts - 2 * pb.target)).sum(1)
+        fid = 0.5 * self.lam * pb.vertex_mask * rowdot(trial - verts, trial + verts - 2 * pb.target)
         out = verts.new_zeros(self.n_items).index_add_(0, self.vb, fid)
-        return out.index_add_(0, self.fb, (z * (face_normals(trial, self.faces) - normals)).sum(1))
+        return out.index_add_(0, self.fb, rowdot(z, face_normals(trial, self.faces) - normals))
 
     def vstep_gradient(self, verts: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(J_V (B,), grad (V, 3))`` by autograd; ``z`` (F, 3) is ``rho2 - beta2 N``."""

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import torch
 
-from ..ops.geometry import edge_lengths, face_normals
+from ..ops.geometry import edge_lengths, face_normals, gather_rows, rowdot
 from ..structures.meshes import Meshes
 
 
@@ -33,7 +33,7 @@ class JumpOperator:
 
     def apply(self, X: torch.Tensor) -> torch.Tensor:
         """(E_int, k) ``D X`` for face data X (F, k)."""
-        return self.lengths[:, None] * (X[self.face_a] - X[self.face_b])
+        return self.lengths[:, None] * (gather_rows(X, self.face_a) - gather_rows(X, self.face_b))
 
     def adjoint(self, Y: torch.Tensor) -> torch.Tensor:
         """(F, k) ``Dᵀ Y`` for edge data Y (E_int, k)."""
@@ -94,7 +94,7 @@ def sharp_edge_mask(normals: torch.Tensor, face_a: torch.Tensor, face_b: torch.T
                     threshold_deg: torch.Tensor | float) -> torch.Tensor:
     """(E_int,) bool ``M_E`` of thesis eq. 2.3: the angle between the unit normals (F, 3) of the
     two faces exceeds ``threshold_deg`` (degrees, scalar or (E_int,))."""
-    cos = (normals[face_a] * normals[face_b]).sum(1).clamp(-1, 1)
+    cos = rowdot(gather_rows(normals, face_a), gather_rows(normals, face_b)).clamp(-1, 1)
     return torch.acos(cos) > torch.as_tensor(threshold_deg, dtype=cos.dtype, device=cos.device) * (math.pi / 180)
 
 
@@ -110,7 +110,8 @@ def restoration_energy(verts: torch.Tensor, target: torch.Tensor, faces: torch.T
         edge_mask: (E_int,) bool ``M_E``; lam: (V,) per vertex; a: (E_int,) per edge;
         vertex_batch (V,), edge_batch (E_int,): mesh of each vertex / interior edge.
     """
-    fidelity = 0.5 * lam * vertex_mask * ((verts - target) ** 2).sum(1)
+    d = verts - target
+    fidelity = 0.5 * lam * vertex_mask * rowdot(d, d)
     jump = D.apply(face_normals(verts, faces)).norm(dim=1)
     reg = torch.where(edge_mask, mc_penalty(jump, a), jump ** 2)
     out = verts.new_zeros(n_meshes).index_add_(0, vertex_batch, fidelity)

@@ -123,7 +123,7 @@ def restore(meshes: Meshes, params: RestorationParams | str | Sequence = None, *
     normal = (v - center[vb]) / scale[vb, None]
     problem = Problem(meshes.with_verts(normal), (target - center[vb]) / scale[vb, None], mask, lock)
     scheme = RestorationScheme(problem, plist)
-    result = run(scheme, max_iter=max(p.max_iter for p in plist), tol=min(p.tol for p in plist),
+    result = run(scheme, max_iter=plist[0].max_iter, tol=plist[0].tol,
                  progress=progress, callbacks=callbacks, time_budget=time_budget)
     out = result.state["verts"] * scale[vb, None] + center[vb]
     return RestorationResult(meshes.with_verts(out), result, result.state["sharp"], plist, scheme.eb)
