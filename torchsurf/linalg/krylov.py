@@ -259,9 +259,7 @@ def _grouped_cg(A, B, x0, rtol, atol, maxiter, preconditioner, raise_on_fail, gr
     n_groups = int(groups.max()) + 1 if groups.numel() else 0
     groups = groups.to(pb.B.device)
 
-    def dot(U, V):
-        if n_groups == 1:  # a plain column sum is several times cheaper than the scatter
-            return (U * V).sum(0, keepdim=True)
+    def dot(U, V):  # the same summation order for a block alone and in a batch
         return U.new_zeros(n_groups, U.shape[1]).index_add_(0, groups, U * V)
 
     op, M, X = pb.op, pb.M, pb.X
