@@ -250,3 +250,16 @@ def test_restore_rejects_bad_masks_and_targets():
     two = Meshes([v, v], [f, f])
     with pytest.raises(InputError, match="max_iter must be the same for every mesh"):
         restore(two, [RestorationParams(max_iter=5), RestorationParams(max_iter=6)])
+
+
+def test_config_files_equal_the_presets():
+    from pathlib import Path
+
+    import yaml
+
+    from torchsurf.restoration import PRESETS
+
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    for name, values in PRESETS.items():
+        assert yaml.safe_load((configs / f"{name}.yaml").read_text()) == values
+        assert load_params(configs / f"{name}.yaml") == load_params(name)

@@ -201,7 +201,7 @@ def render_meshes(panels: Sequence[Tuple[ArrayLike, ArrayLike, Optional[ArrayLik
     cmap_obj = _colormap(cmap) if coloured else None
     norm_c = _colour_range(coloured, vmin, vmax) if coloured else None
     n = len(meshes)
-    bar_w = 0.12 if coloured else 0.0
+    bar_w = 0.3 if coloured else 0.0  # of a panel width: the bar, its ticks and label
     width = n + bar_w
     fig = _figure((int(panel_size[0] * width), panel_size[1]), dpi)
     fig.patch.set_facecolor(style.get("background", "white"))
@@ -212,8 +212,7 @@ def render_meshes(panels: Sequence[Tuple[ArrayLike, ArrayLike, Optional[ArrayLik
         if titles:
             ax.set_title(titles[i], fontsize=11)
     if coloured:
-        _colorbar(fig, ((n + 0.02) / width, 0.15, 0.03 / width * n ** 0.5, 0.7 * top), norm_c, cmap_obj,
-                  colorbar_label)
+        _colorbar(fig, ((n + 0.02) / width, 0.15, 0.05 / width, 0.7 * top), norm_c, cmap_obj, colorbar_label)
     if title:
         fig.suptitle(title, y=0.985)
     return _save(fig, path, overwrite, dpi)
