@@ -12,11 +12,11 @@ like libigl and scipy). Usage: ``python scripts/bench_operators.py [--quick] [--
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
 import torch
+from benchkit import parse_args
 
 from torchsurf.linalg import SparseMatrix, to_scipy
 from torchsurf.ops import cotmatrix, stiffness_and_mass, vertex_areas
@@ -102,13 +102,8 @@ def bench_product(n: int, repeats: int, bandwidth: float) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="small sizes, few repeats (smoke run)")
-    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
+    args = parse_args(__doc__)
     n, repeats = (60, 3) if args.quick else (570, 9)
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} thread(s)")
     bandwidth = copy_bandwidth(64 * 2**20 if args.quick else 512 * 2**20)
     bench_assembly(n, repeats)
     bench_batching([1, 2] if args.quick else [2, 3, 5], repeats)

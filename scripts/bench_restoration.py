@@ -11,14 +11,18 @@ Usage: ``python scripts/bench_restoration.py [--quick] [--threads N]``.
 
 from __future__ import annotations
 
-import argparse
-import os
 import time
 from pathlib import Path
 
 import torch
+from benchkit import data_dir, parse_args
 
-from torchsurf.restoration import add_noise, bilateral_normal_filtering, denoise, load_params
+from torchsurf.restoration import (
+    add_noise,
+    bilateral_normal_filtering,
+    denoise,
+    load_params,
+)
 from torchsurf.structures import Meshes, box, icosphere
 
 
@@ -70,13 +74,8 @@ def bench_iteration(data: Path, iterations: int) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="small sizes, few iterations (smoke run)")
-    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    data = Path(os.environ.get("TORCHSURF_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} thread(s)")
+    args = parse_args(__doc__)
+    data = data_dir()
     for levels in ([8, 9, 10, 11, 12, 13, 14, 15], [4, 5, 6, 8, 10, 12, 14, 16]):  # similar / very mixed sizes
         bench_batch([max(3, n // 2) for n in levels] if args.quick else levels, 10 if args.quick else 50)
     bench_iteration(data, 5 if args.quick else 30)

@@ -8,11 +8,11 @@ CG run column by column. Usage: ``python scripts/bench_solvers.py [--level 7] [-
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import scipy.sparse.linalg as spl
 import torch
+from benchkit import parse_args
 
 from torchsurf.linalg import add_diagonal, cg, clear_cache, factorize, to_scipy
 from torchsurf.ops import stiffness_and_mass
@@ -26,11 +26,7 @@ def timed(fn):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--level", type=int, default=7, help="icosphere subdivision level (default 7)")
-    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
+    args = parse_args(__doc__, quick=False, level=(int, 7, "icosphere subdivision level (default 7)"))
     v, f = icosphere(args.level)
     mesh = Meshes(v, f, validate=False)
     c, a = stiffness_and_mass(mesh)

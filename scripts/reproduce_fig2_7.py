@@ -8,15 +8,20 @@ and seconds per mesh. Usage: ``python scripts/reproduce_fig2_7.py [--data DIR] [
 
 from __future__ import annotations
 
-import argparse
-import os
 import re
 import time
 from pathlib import Path
 
-import torch
+from benchkit import data_dir, parse_args
 
-from torchsurf.restoration import bilateral_normal_filtering, denoise, mean_normal_angle, msae, taubin_smoothing, vertex_error
+from torchsurf.restoration import (
+    bilateral_normal_filtering,
+    denoise,
+    mean_normal_angle,
+    msae,
+    taubin_smoothing,
+    vertex_error,
+)
 from torchsurf.structures import Meshes
 
 
@@ -37,12 +42,7 @@ def peer_table(path: Path) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    default = Path(os.environ.get("TORCHSURF_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
-    parser.add_argument("--data", type=Path, default=default, help="shared data folder (default: $TORCHSURF_DATA)")
-    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1, like the C++ peers)")
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
+    args = parse_args(__doc__, quick=False, data=(Path, data_dir(), "shared data folder (default: $TORCHSURF_DATA)"))
     pairs = sorted(p for p in (args.data / "denoising").glob("*") if (p / "Noisy.obj").is_file())
     if not pairs:
         raise SystemExit(f"no denoising pairs under {args.data / 'denoising'}")

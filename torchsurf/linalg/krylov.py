@@ -206,62 +206,8 @@ def cg(A, B: torch.Tensor, x0: torch.Tensor | None = None, rtol: float = 1e-10,
             no convergence within ``maxiter``.
         NonFiniteError: an iterate turned NaN or infinite (carries the iteration).
     """
-    if groups is not None:
-        return _grouped_cg(A, B, x0, rtol, atol, maxiter, preconditioner, raise_on_fail, groups)
     pb = _setup(A, B, x0, rtol, atol, maxiter, preconditioner, spd=True)
-    op, M, X, tol = pb.op, pb.M, pb.X, pb.tol
-    R = pb.B - op(X)
-    Z = M(R)
-    P = Z.clone()
-    rz = _dot(R, Z)
-    active = _norm(R) > tol
-    iters = torch.zeros_like(active, dtype=torch.int64)
-    it, any_active = 0, bool(active.any())
-    while any_active and it < pb.maxiter:
-        it += 1
-        AP = op(P)
-        pAp = _dot(P, AP)
-        alpha = torch.where(active, rz / pAp, 0.0)  # frozen columns take zero steps
-        X.addcmul_(P, alpha)
-        R.addcmul_(AP, alpha, value=-1)
-        rnorm = _norm(R)
-        iters += active
-        curvature = active & (pAp <= 0)
-        active = active & (rnorm > tol)
-        Z = M(R)
-        rz_new = _dot(R, Z)
-        m_indefinite = active & (rz_new <= 0)
-        nonfinite = ~torch.isfinite(rnorm) | ~torch.isfinite(rz_new)
-        flags = torch.stack([curvature.any(), nonfinite.any(), m_indefinite.any(), active.any()])
-        bad_curvature, bad_value, bad_m, any_active = flags.tolist()  # one host sync per iteration
-        if bad_curvature:
-            cols = curvature.nonzero()[:, 0].tolist()
-            raise SolverError(f"cg broke down at iteration {it}: p^T A p <= 0 in columns "
-                              f"{format_indices(cols)}, so A is not symmetric positive definite")
-        if bad_value:
-            _raise_nonfinite("cg", it, nonfinite)
-        if bad_m:
-            cols = m_indefinite.nonzero()[:, 0].tolist()
-            raise SolverError(f"cg broke down at iteration {it}: r^T M^-1 r <= 0 in columns "
-                              f"{format_indices(cols)}, so the preconditioner is not SPD")
-        beta = torch.where(active, rz_new / rz, 0.0)
-        P.mul_(beta).add_(Z)
-        rz = rz_new
-    return _finish("cg", pb, X, iters, active, raise_on_fail)
-
-
-def _grouped_cg(A, B, x0, rtol, atol, maxiter, preconditioner, raise_on_fail, groups) -> KrylovResult:
-    """:func:`cg` with one recurrence per (row group, column): the scalars are (G, k) segment
-    sums and are expanded back to the rows for the updates."""
-    pb = _setup(A, B, x0, rtol, atol, maxiter, preconditioner, spd=True)
-    if not isinstance(groups, torch.Tensor) or groups.shape != (pb.B.shape[0],) or groups.dtype != torch.long:
-        raise InputError(f"groups must be a ({pb.B.shape[0]},) long tensor")
-    n_groups = int(groups.max()) + 1 if groups.numel() else 0
-    groups = groups.to(pb.B.device)
-
-    def dot(U, V):  # the same summation order for a block alone and in a batch
-        return U.new_zeros(n_groups, U.shape[1]).index_add_(0, groups, U * V)
-
+    dot, expand = _reductions(pb, groups)
     op, M, X = pb.op, pb.M, pb.X
     bnorm = dot(pb.B, pb.B).sqrt()
     tol = torch.clamp(rtol * bnorm, min=atol)
@@ -276,31 +222,56 @@ def _grouped_cg(A, B, x0, rtol, atol, maxiter, preconditioner, raise_on_fail, gr
         it += 1
         AP = op(P)
         pAp = dot(P, AP)
-        alpha = torch.where(active, rz / pAp, 0.0)  # frozen (group, column) pairs take zero steps
-        X.addcmul_(P, alpha[groups])
-        R.addcmul_(AP, alpha[groups], value=-1)
+        alpha = expand(torch.where(active, rz / pAp, 0.0))  # frozen columns take zero steps
+        X.addcmul_(P, alpha)
+        R.addcmul_(AP, alpha, value=-1)
         rnorm = dot(R, R).sqrt()
         iters += active
         curvature = active & (pAp <= 0)
         active = active & (rnorm > tol)
         Z = M(R)
         rz_new = dot(R, Z)
+        m_indefinite = active & (rz_new <= 0)
         nonfinite = ~torch.isfinite(rnorm) | ~torch.isfinite(rz_new)
-        bad_curvature, bad_value, any_active = torch.stack([curvature.any(), nonfinite.any(), active.any()]).tolist()
+        flags = torch.stack([curvature.any(), nonfinite.any(), m_indefinite.any(), active.any()])
+        bad_curvature, bad_value, bad_m, any_active = flags.tolist()  # one host sync per iteration
         if bad_curvature:
-            raise SolverError(f"cg broke down at iteration {it}: p^T A p <= 0, so A is not symmetric positive definite")
+            cols = curvature.nonzero()[:, -1].tolist()
+            raise SolverError(f"cg broke down at iteration {it}: p^T A p <= 0 in columns "
+                              f"{format_indices(cols)}, so A is not symmetric positive definite")
         if bad_value:
-            raise NonFiniteError(it, "cg produced non-finite values")
-        beta = torch.where(active, rz_new / rz.clamp(min=torch.finfo(rz.dtype).tiny), 0.0)
-        P.mul_(beta[groups]).add_(Z)
+            _raise_nonfinite("cg", it, nonfinite.reshape(-1, nonfinite.shape[-1]).any(0))
+        if bad_m:
+            cols = m_indefinite.nonzero()[:, -1].tolist()
+            raise SolverError(f"cg broke down at iteration {it}: r^T M^-1 r <= 0 in columns "
+                              f"{format_indices(cols)}, so the preconditioner is not SPD")
+        beta = expand(torch.where(active, rz_new / rz, 0.0))
+        P.mul_(beta).add_(Z)
         rz = rz_new
+    if groups is None:
+        return _finish("cg", pb, X, iters, active, raise_on_fail)
     rnorm = dot(pb.B - op(X), pb.B - op(X)).sqrt()
     residuals = torch.where(bnorm > 0, rnorm / bnorm.clamp(min=torch.finfo(rnorm.dtype).tiny), rnorm)
     if raise_on_fail and bool(active.any()):
         raise SolverError(f"cg did not converge within maxiter={pb.maxiter} iterations for "
                           f"{int(active.sum())} (group, column) pairs; raise maxiter or rtol")
-    solution = X[:, 0] if pb.vector else X.contiguous()
-    return KrylovResult(solution, iters, residuals, ~active)
+    return KrylovResult(X[:, 0] if pb.vector else X.contiguous(), iters, residuals, ~active)
+
+
+def _reductions(pb: _Problem, groups):
+    """``(dot, expand)``: per-column inner products of (n, k) blocks -- (k,), or (G, k) segment
+    sums over the row ``groups`` -- and the map of those scalars back onto the rows."""
+    if groups is None:
+        return _dot, lambda s: s
+    if not isinstance(groups, torch.Tensor) or groups.shape != (pb.B.shape[0],) or groups.dtype != torch.long:
+        raise InputError(f"groups must be a ({pb.B.shape[0]},) long tensor")
+    groups = groups.to(pb.B.device)
+    n_groups = int(groups.max()) + 1 if groups.numel() else 0
+
+    def dot(U, V):  # the same summation order for a block alone and in a batch
+        return U.new_zeros(n_groups, U.shape[1]).index_add_(0, groups, U * V)
+
+    return dot, lambda s: s[groups]
 
 
 def bicgstab(A, B: torch.Tensor, x0: torch.Tensor | None = None, rtol: float = 1e-10,

@@ -1,0 +1,30 @@
+"""Shared command-line set-up of the benchmark and reproduction scripts in this folder."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+import torch
+
+
+def parse_args(doc: str, quick: bool = True, **extra) -> argparse.Namespace:
+    """Parse ``--threads`` (torch intra-op threads, default 1 like the single-threaded peers),
+    ``--quick`` (a smoke run) and ``extra`` ``name=(type, default, help)`` options; set the
+    threads and print the torch version."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    if quick:
+        parser.add_argument("--quick", action="store_true", help="small sizes, few repeats (smoke run)")
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
+    for name, (kind, default, text) in extra.items():
+        parser.add_argument(f"--{name}", type=kind, default=default, help=text)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} thread(s)")
+    return args
+
+
+def data_dir() -> Path:
+    """The shared data folder: ``$TORCHSURF_DATA``, default ``../shared/data`` beside the checkout."""
+    return Path(os.environ.get("TORCHSURF_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
