@@ -47,3 +47,17 @@ def test_gradients_and_solve_on_cuda():
     assert v.grad.device.type == "cuda" and bool(v.grad.isfinite().all())
     n = vertex_normals(v.detach(), m.faces_packed())
     assert n.device.type == "cuda"
+
+
+def test_denoising_on_cuda_matches_cpu():
+    from torchsurf.restoration import add_noise, denoise, load_params
+    from torchsurf.structures import box
+
+    v, f = box(6)
+    clean = Meshes([v, icosphere(2)[0]], [f, icosphere(2)[1]])
+    noisy = clean.with_verts(add_noise(clean, 0.3, generator=torch.Generator().manual_seed(0)))
+    params = load_params("denoise-gaussian", {"max_iter": 10})
+    cpu = denoise(noisy, params).meshes.verts_packed()
+    gpu = denoise(noisy.to("cuda"), params)
+    assert gpu.meshes.verts_packed().device.type == "cuda"
+    assert torch.allclose(gpu.meshes.verts_packed().cpu(), cpu, atol=1e-8)

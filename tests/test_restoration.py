@@ -215,6 +215,19 @@ def test_rigid_motion_and_scale_equivariance():
     assert torch.allclose(moved, 3.0 * base @ q.T + shift, atol=1e-8)
 
 
+def test_mask_refresh_drops_noise_edges_from_the_sharp_mask():
+    """Severe noise marks many spurious sharp edges on the input; refreshing M_E from N(V)
+    every 3 iterations (thesis Example 1) brings the count down towards the 48 box edges."""
+    v, f = box(4)
+    v0 = noisy(v, f, 0.4)
+    base = RestorationParams(a=1.5, beta2=14.0, threshold=30.0, max_iter=30)
+    fixed = denoise(Meshes(v0, f), base)
+    refreshed = denoise(Meshes(v0, f), base.replace(refresh_every=3))
+    assert int(fixed.sharp_edges.sum()) > 60  # the initial mask, kept
+    assert abs(int(refreshed.sharp_edges.sum()) - 48) < abs(int(fixed.sharp_edges.sum()) - 48)
+    assert int(refreshed.run.state["count"][0]) == 30
+
+
 def test_fidelity_mask_zero_leaves_masked_vertices_free_and_others_anchored():
     v, f = icosphere(3)
     v0 = noisy(v, f, 0.2)

@@ -60,6 +60,7 @@ def _check_fill(mesh, center, radius):
     fold = dihedral_angles(v, result.topology)
     assert float(fold[torch.isfinite(fold)].max()) < math.radians(150)
     assert float(corner_angles(v, f)[patch].min()) > math.radians(5)
+    Meshes(v, f)  # validates: no zero-area face, manifold, consistently oriented
     return out
 
 
