@@ -14,8 +14,14 @@ from .atomic import atomic_path, check_output_path
 from .errors import InputError
 from .ops import mean_curvature
 from .plot import plot_convergence, render_meshes
-from .restoration import (add_noise, bilateral_normal_filtering, denoise, hausdorff, load_params, mean_normal_angle,
-                          msae, taubin_smoothing, vertex_error)
+from .restoration import (
+    add_noise,
+    bilateral_normal_filtering,
+    denoise,
+    load_params,
+    taubin_smoothing,
+)
+from .restoration.metrics import restoration_scores
 from .restoration.params import PRESETS
 from .structures import Meshes, box
 
@@ -62,14 +68,8 @@ def load_config(path: str | Path | None) -> dict:
 
 
 def _scores(verts: torch.Tensor, clean: Meshes, seconds: float | None) -> dict:
-    gt = clean.verts_packed()
-    surface = hausdorff(clean.with_verts(verts), clean, samples=5000)
-    out = {"msae_rad2": float(msae(verts, gt, clean)[0]), "mean_angle_deg": float(mean_normal_angle(verts, gt, clean)[0]),
-           "E_V": float(vertex_error(verts, gt, clean)[0]), "hausdorff_max": float(surface.max[0]),
-           "hausdorff_mean": float(surface.mean[0])}
-    if seconds is not None:
-        out["seconds"] = seconds
-    return out
+    out = restoration_scores(clean.with_verts(verts), clean, samples=5000)[0]
+    return out if seconds is None else {**out, "seconds": seconds}
 
 
 def _timed(fn):

@@ -9,6 +9,22 @@ from .params import PRESETS, RestorationParams, load_params
 from .pipeline import RestorationResult, denoise, restore
 from .tasks import Completed, FilledHoles, complete, fill_holes
 
-__all__ = ["PRESETS", "Completed", "FilledHoles", "complete", "fill_holes", "RestorationParams", "RestorationResult", "add_noise", "bilateral_normal_filtering",
-           "denoise", "hausdorff", "load_params", "mean_normal_angle", "msae", "restore", "taubin_smoothing",
-           "vertex_error"]
+__all__ = [
+           "PRESETS",
+           "Completed",
+           "FilledHoles",
+           "RestorationParams",
+           "RestorationResult",
+           "add_noise",
+           "bilateral_normal_filtering",
+           "complete",
+           "denoise",
+           "fill_holes",
+           "hausdorff",
+           "load_params",
+           "mean_normal_angle",
+           "msae",
+           "restore",
+           "taubin_smoothing",
+           "vertex_error",
+]

@@ -93,6 +93,7 @@ class RestorationScheme(Scheme):
         self.threshold = _per_mesh(self.params, "threshold", v)[self.eb]
         self.gram = gram_pattern(self.face_a, self.face_b, self.faces.shape[0]) if self.p0.n_solver == "direct" else None
         self.refresh = torch.tensor([p.refresh_every for p in self.params], device=v.device)
+        self.any_refresh = any(p.refresh_every for p in self.params)
 
     def item_index(self):
         return {"verts": self.vb, "normals": self.fb, "rho2": self.fb, "rho1": self.eb, "sharp": self.eb}
@@ -198,7 +199,7 @@ class RestorationScheme(Scheme):
         gap_t = t - D_rho.apply(n_new)
         gap_n = n_new - nv_new
         count = state["count"] + 1
-        if bool((self.refresh > 0).any()):
+        if self.any_refresh:
             due = (self.refresh > 0) & (torch.remainder(count, self.refresh.clamp(min=1)) == 0)
             source = nv_new if self.p0.refresh_from == "verts" else n_new
             sharp = torch.where(due[self.eb], self._sharp(source), sharp)

@@ -59,19 +59,6 @@ def _restore(args, mesh: Meshes, params):
     return out.merge.meshes, out.result, info
 
 
-def _reference_scores(path: str, restored: Meshes) -> dict:
-    from .metrics import hausdorff, mean_normal_angle, msae, vertex_error
-
-    ref = Meshes.load(path)
-    if not torch.equal(ref.faces_packed(), restored.faces_packed()):
-        raise InputError(f"{path}: the reference must have the output's connectivity (same faces)")
-    v, gt = restored.verts_packed(), ref.verts_packed()
-    surface = hausdorff(restored, ref)
-    return {"msae_rad2": float(msae(v, gt, ref)[0]), "mean_angle_deg": float(mean_normal_angle(v, gt, ref)[0]),
-            "E_V": float(vertex_error(v, gt, ref)[0]), "hausdorff_max": float(surface.max[0]),
-            "hausdorff_mean": float(surface.mean[0])}
-
-
 def run_command(args) -> None:
     """Execute a parsed ``denoise`` / ``fill-holes`` / ``complete`` command line."""
     paths = _outputs(args)
@@ -84,7 +71,12 @@ def run_command(args) -> None:
               "params": {"config": args.config, **dict(parse_assignment(a) for a in args.overrides)},
               "seconds": seconds, **info, **result.report()}
     if args.reference:
-        report["reference"] = _reference_scores(args.reference, result.meshes)
+        from .metrics import restoration_scores
+
+        try:
+            report["reference"] = restoration_scores(result.meshes, Meshes.load(args.reference))[0]
+        except InputError as exc:
+            raise InputError(f"{args.reference}: {exc}") from None
     result.meshes.save(paths[0], overwrite=args.overwrite)
     if args.report:
         with atomic_path(args.report, overwrite=args.overwrite) as tmp:

@@ -226,3 +226,16 @@ def hausdorff(mesh_a: Meshes, mesh_b: Meshes, symmetric: bool = True, samples: i
         worst.append(max(ab[0], ba[0]))
         mean.append(0.5 * (ab[1] + ba[1]))
     return SurfaceDistance(torch.tensor(worst, dtype=torch.float64), torch.tensor(mean, dtype=torch.float64))
+
+
+def restoration_scores(meshes: Meshes, reference: Meshes, samples: int = 10_000) -> list[dict]:
+    """Per mesh: ``msae_rad2``, ``mean_angle_deg``, ``E_V``, ``hausdorff_max`` and
+    ``hausdorff_mean`` (symmetric) of a result against a reference of the same connectivity."""
+    if not torch.equal(meshes.faces_packed(), reference.faces_packed()):
+        raise InputError("the reference must have the result's connectivity (same faces)")
+    v, gt = meshes.verts_packed(), reference.verts_packed()
+    angle2, angle, ev = msae(v, gt, reference), mean_normal_angle(v, gt, reference), vertex_error(v, gt, reference)
+    surface = hausdorff(meshes, reference, samples=samples)
+    return [{"msae_rad2": float(angle2[b]), "mean_angle_deg": float(angle[b]), "E_V": float(ev[b]),
+             "hausdorff_max": float(surface.max[b]), "hausdorff_mean": float(surface.mean[b])}
+            for b in range(len(meshes))]

@@ -55,8 +55,8 @@ class RestorationResult:
                 "iterations": int(self.run.iterations[b]),
                 "converged": bool(self.run.converged[b]),
                 "energy_initial": float(hist.initial_energies[b]),
-                "energy": [float(e) for e in energies[:, b] if e == e],
-                "relative_change": [float(r) for r in hist.residuals[:, b] if r == r],
+                "energy": energies[:, b][~energies[:, b].isnan()].tolist(),  # NaN: the mesh had frozen
+                "relative_change": hist.residuals[:, b][~hist.residuals[:, b].isnan()].tolist(),
                 "primal_residual_t": float(state["res_t"][b]),
                 "primal_residual_n": float(state["res_n"][b]),
                 "sharp_edges": int(self.sharp_edges[self.edge_batch == b].sum()),
