@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import torch
 
 from ..errors import InputError
-from ..linalg import cg, solve
+from ..linalg import SparseMatrix, cg, solve
 from ..loop import Scheme, item_norm, relative_change
 from ..ops.assembly import Pattern, entry_pattern
 from ..ops.geometry import face_normals, rowdot
@@ -91,7 +91,7 @@ class RestorationScheme(Scheme):
         self.beta2 = _per_mesh(self.params, "beta2", v)[self.fb]
         self.ratio = self.beta2 / self.beta1_mesh[self.fb]  # beta2 / beta1 per face
         self.threshold = _per_mesh(self.params, "threshold", v)[self.eb]
-        self.gram = gram_pattern(self.face_a, self.face_b, self.faces.shape[0]) if self.p0.n_solver == "direct" else None
+        self.gram = gram_pattern(self.face_a, self.face_b, self.faces.shape[0])
         self.refresh = torch.tensor([p.refresh_every for p in self.params], device=v.device)
         self.any_refresh = any(p.refresh_every for p in self.params)
 
@@ -126,12 +126,11 @@ class RestorationScheme(Scheme):
         c = self.ratio
         inv_beta1_f = (1 / self.beta1_mesh)[self.fb][:, None]
         rhs = c[:, None] * normals_v + rho2 * inv_beta1_f + D.adjoint(t - rho1 / self.beta1[:, None])
+        A = gram_matrix(self.gram, D, c)
         if self.p0.n_solver == "direct":
-            sol = solve(gram_matrix(self.gram, D, c), rhs)
-        else:
-            diag = D.gram_diagonal() + c
-            sol = cg(lambda X: D.adjoint(D.apply(X)) + c[:, None] * X, rhs, x0=guess, rtol=self.p0.cg_rtol,
-                     maxiter=self.p0.cg_maxiter, preconditioner=lambda R: R / diag[:, None],
+            sol = solve(A, rhs)
+        else:  # CSR products: several times cheaper per CG iteration than matrix-free gathers
+            sol = cg(SparseMatrix.from_coo(A), rhs, x0=guess, rtol=self.p0.cg_rtol, maxiter=self.p0.cg_maxiter,
                      raise_on_fail=False, groups=self.fb).solution
         return sol / sol.norm(dim=1, keepdim=True).clamp(min=torch.finfo(sol.dtype).tiny)
 
