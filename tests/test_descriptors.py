@@ -1,0 +1,489 @@
+"""Shape descriptors (thesis ch. 3): encode/decode exactness, the invariance tables of
+Figs. 3.2-3.3 as properties, MVE Jacobians, Gauss-Newton, the flat-texture identity
+GTT-MVE = GTT-NCC, the penalty convention and typed errors."""
+
+import math
+
+import pytest
+import torch
+
+from torchsurf.descriptors import (
+    SoftConstraints,
+    decode_laplacian,
+    decode_mve,
+    decode_ncc,
+    laplacian_coordinates,
+    mean_value_encoding,
+    mve_decoder,
+    mve_jacobian,
+    mve_residual,
+    mve_ring_jacobian,
+    normal_controlled_coordinates,
+)
+from torchsurf.descriptors.linear import gram
+from torchsurf.descriptors.weights import row_normalize
+from torchsurf.errors import InputError, SolverError
+from torchsurf.ops import vertex_normals
+from torchsurf.structures import Meshes, grid, icosphere, torus
+
+
+def bumpy_grid(n=10, seed=0):
+    """Open height-field texture: jittered grid with a sinusoidal relief."""
+    return grid(n, n, jitter=0.3, seed=seed, height=lambda x, y: 0.12 * torch.sin(7 * x) * torch.cos(5 * y))
+
+
+def bumpy_torus(seed=0):
+    v, f = torus(14, 8)
+    g = torch.Generator().manual_seed(seed)
+    return v + 0.02 * torch.randn(v.shape, generator=g, dtype=v.dtype), f
+
+
+def rotation(axis, angle):
+    a = torch.tensor(axis, dtype=torch.float64)
+    a = a / a.norm()
+    K = torch.tensor([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]], dtype=torch.float64)
+    return torch.eye(3, dtype=torch.float64) + math.sin(angle) * K + (1 - math.cos(angle)) * K @ K
+
+
+R = rotation([1.0, 2.0, 0.5], 0.6)
+T = torch.tensor([0.3, -0.2, 0.5], dtype=torch.float64)
+S = 1.7
+TRANSFORMS = {  # name -> (linear part, translation)
+    "translation": (torch.eye(3, dtype=torch.float64), T),
+    "rotation": (R, torch.zeros(3, dtype=torch.float64)),
+    "scaling": (S * torch.eye(3, dtype=torch.float64), torch.zeros(3, dtype=torch.float64)),
+}
+
+
+def perturbed(v, scale, seed=1):
+    g = torch.Generator().manual_seed(seed)
+    return v + scale * torch.randn(v.shape, generator=g, dtype=v.dtype)
+
+
+def max_rel(a, b):
+    return float((a - b).abs().max() / b.abs().max().clamp(min=1e-300))
+
+
+# ---- encode / decode exactness ------------------------------------------------------------
+
+def test_laplacian_coordinates_are_row_normalised():
+    m = Meshes(*bumpy_torus())
+    c = laplacian_coordinates(m)
+    L = c.operator.to_dense()
+    assert torch.allclose(L.sum(1), torch.zeros(L.shape[0], dtype=L.dtype), atol=1e-13)  # L_w 1 = 0
+    assert torch.equal(L.diagonal(), torch.ones(L.shape[0], dtype=L.dtype))
+    assert torch.allclose(c.delta, L @ m.verts_packed(), atol=1e-14)
+    assert not bool((L - L.T).abs().max() < 1e-6)  # row normalisation: not symmetric
+
+
+def test_row_normalize_falls_back_to_uniform_on_non_positive_sums():
+    v, f = grid(3, 3)
+    topo = Meshes(v, f).topology
+    origin = topo.edges.reshape(-1)
+    raw = torch.ones(2 * topo.n_edges, dtype=torch.float64)
+    raw[origin == 4] = -1.0  # centre row sums to -d
+    raw[origin == 0] = torch.tensor([2.0, -1.0, -1.0], dtype=torch.float64)  # sums to 0
+    w, fallback = row_normalize(raw, topo)
+    assert fallback.tolist() == [True, False, False, False, True, False, False, False, False]
+    d = torch.bincount(origin, minlength=9).double()
+    assert torch.allclose(w[origin == 4], 1 / d[4].expand(int(d[4])))
+    # signed mean-value rows reproduce for any nonzero sum: only the zero sum falls back
+    w, fallback = row_normalize(raw, topo, signed=True)
+    assert fallback.tolist() == [True] + [False] * 8
+    assert torch.allclose(w[origin == 4], 1 / d[4].expand(int(d[4])))
+
+
+def test_ncc_delta_is_normal_for_any_normal_field():
+    v, f = bumpy_torus()
+    m = Meshes(v, f)
+    for normals in (None, torch.nn.functional.normalize(perturbed(vertex_normals(v, f), 0.3), dim=1)):
+        c = normal_controlled_coordinates(m, normals)
+        assert bool(c.interior.all())
+        assert torch.linalg.cross(c.delta, c.normals, dim=1).abs().max() < 1e-14
+        assert torch.allclose(c.signature.abs(), c.delta.norm(dim=1), atol=1e-14)
+        assert torch.allclose(c.operator.to_dense() @ v, c.delta, atol=1e-14)
+    assert c.signature.abs().max() > 1e-2  # a curved mesh: the coordinates carry information
+
+
+def test_mve_decoder_is_exact_and_delta_is_the_projection_offset():
+    v, f = bumpy_grid()
+    m = Meshes(v, f)
+    enc = mean_value_encoding(m)
+    assert torch.equal(enc.interior, ~m.topology.is_boundary_vertex)
+    assert torch.allclose(enc.weights.sum(1), torch.ones(enc.weights.shape[0], dtype=v.dtype), atol=1e-14)
+    assert mve_residual(v, enc).abs().max() < 1e-14  # F(V_S) = V_S
+    assert torch.equal(mve_decoder(v, enc)[~enc.interior], v[~enc.interior])
+    # (1.37): delta_M = sum_j w_ij (|v'_i - v'_j| b_ij + <v_j - v'_j, n_i>) n_i = v_i - v'_i
+    r = enc.rings
+    n, ring, vi = enc.normals[r.center], v[r.neighbor], v[r.center]
+    centroid = (ring * r.mask[..., None]).sum(1) / r.mask.sum(1, keepdim=True)
+
+    def project(x):
+        return x - ((x - centroid[:, None]) * n[:, None]).sum(-1, keepdim=True) * n[:, None]
+
+    vi_p, ring_p = project(vi[:, None])[:, 0], project(ring)
+    inner = (ring_p - vi_p[:, None]).norm(dim=-1) * enc.cotangents + ((ring - ring_p) * n[:, None]).sum(-1)
+    formula = (enc.weights * inner).sum(1, keepdim=True) * n
+    assert torch.allclose(formula, enc.delta[r.center], atol=1e-14)
+    assert torch.allclose(enc.delta[r.center], vi - vi_p, atol=1e-14)
+    assert enc.delta.norm(dim=1).max() > 1e-2
+
+
+@pytest.mark.parametrize("boundary_rows", ["drop", "keep"])
+def test_linear_decoders_round_trip_on_open_and_closed_meshes(boundary_rows):
+    for v, f in (bumpy_grid(), bumpy_torus()):
+        m = Meshes(v, f)
+        fixed = m.topology.is_boundary_vertex.clone()
+        fixed[[0, 40, 77]] = True
+        lap = decode_laplacian(laplacian_coordinates(m), m, fixed, v, boundary_rows=boundary_rows)
+        assert max_rel(lap.verts, v) < 1e-12 and lap.descriptor_energy.max() < 1e-25
+        assert torch.equal(lap.verts[fixed], v[fixed])
+    ncc = decode_ncc(normal_controlled_coordinates(m), m, fixed, v)
+    assert max_rel(ncc.verts, v) < 1e-12 and ncc.iterations.tolist() == [1]
+
+
+# ---- invariance tables (Fig. 3.2, Fig. 3.3, Props. 3.1.1-3.1.2) -----------------------------
+
+def descriptors(v, f):
+    """Every quantity of the tables, for the mesh (v, f)."""
+    m = Meshes(v, f)
+    lap, ncc, mve = laplacian_coordinates(m), normal_controlled_coordinates(m), mean_value_encoding(m)
+    return {"L_w": lap.operator.values(), "delta_L": lap.delta, "N_w": ncc.operator.values(), "delta_N": ncc.delta,
+            "w": mve.weights, "b": mve.cotangents, "delta_M": mve.delta}
+
+
+#: Fig. 3.2 (G-invariance), copied from the thesis: quantity -> transforms it is invariant under.
+INVARIANT = {"L_w": {"translation", "rotation", "scaling"}, "delta_L": {"translation"},
+             "N_w": {"translation", "rotation", "scaling"}, "delta_N": {"translation"},
+             "w": {"translation", "rotation", "scaling"}, "b": {"translation", "rotation", "scaling"},
+             "delta_M": {"translation"}}
+#: Fig. 3.3 (G-equivariance): f(T x) = T f(x), with the coordinates transformed as points.
+EQUIVARIANT = {"delta_L": {"rotation", "scaling"}, "delta_N": {"rotation", "scaling"},
+               "delta_M": {"rotation", "scaling"}}
+
+
+@pytest.fixture(scope="module")
+def tables():
+    v, f = bumpy_torus()
+    return v, {name: descriptors(v @ A.T + t, f) for name, (A, t) in TRANSFORMS.items()} | {"id": descriptors(v, f)}
+
+
+@pytest.mark.parametrize("transform", list(TRANSFORMS))
+@pytest.mark.parametrize("quantity", list(INVARIANT))
+def test_fig_3_2_invariance(tables, transform, quantity):
+    _, d = tables
+    gap = max_rel(d[transform][quantity], d["id"][quantity])
+    if transform in INVARIANT[quantity]:
+        assert gap < 1e-10
+    else:
+        assert gap > 1e-2  # the stated non-invariance is real, not rounding
+
+
+@pytest.mark.parametrize("transform", list(TRANSFORMS))
+@pytest.mark.parametrize("quantity", list(EQUIVARIANT))
+def test_fig_3_3_equivariance(tables, transform, quantity):
+    _, d = tables
+    A, t = TRANSFORMS[transform]
+    gap = max_rel(d[transform][quantity], d["id"][quantity] @ A.T + t)
+    if transform in EQUIVARIANT[quantity]:
+        assert gap < 1e-10
+    else:
+        assert gap > 1e-2
+
+
+def test_mve_decoder_is_similarity_equivariant_but_not_under_reflections():
+    v, f = bumpy_torus()
+    enc = mean_value_encoding(Meshes(v, f))
+    x = perturbed(v, 0.03)  # any configuration, not only the source
+    for s, A, t in ((S, R, T), (0.4, rotation([0, 0, 1], 2.0), -T)):
+        g = s * A
+        assert max_rel(mve_decoder(x @ g.T + t, enc), mve_decoder(x, enc) @ g.T + t) < 1e-12
+        assert max_rel(mve_residual(x @ g.T + t, enc), mve_residual(x, enc) @ g.T) < 1e-11
+    Q = R @ torch.diag(torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64))  # det -1: flips every ring normal
+    assert max_rel(mve_decoder(x @ Q.T, enc), mve_decoder(x, enc) @ Q.T) > 1e-3
+
+
+def test_mve_zero_set_is_closed_under_similarities_and_lap_ncc_are_not():
+    v, f = bumpy_torus()
+    m = Meshes(v, f)
+    moved = S * v @ R.T + T
+    assert mve_residual(moved, mean_value_encoding(m)).abs().max() < 1e-13
+    lap = laplacian_coordinates(m)
+    # L_w (sRV + t) - delta_L = (sR - I) delta_L != 0
+    gap = lap.operator.to_dense() @ moved - lap.delta
+    assert torch.allclose(gap, lap.delta @ (S * R - torch.eye(3, dtype=torch.float64)).T, atol=1e-13)
+    assert gap.abs().max() > 1e-2
+    ncc = normal_controlled_coordinates(m)
+    assert (ncc.operator.to_dense() @ moved - ncc.delta).abs().max() > 1e-2
+
+
+def test_fig_3_4_similarity_placed_texture():
+    """A relief texture whose boundary is moved by a rotation + scaling: MVE decodes the
+    transformed texture; LAP does not, NCC's normal update repairs the rotation only."""
+    v, f = bumpy_grid(12)
+    m = Meshes(v, f)
+    fixed = m.topology.is_boundary_vertex
+    for s in (1.0, 1.5):
+        target = s * v @ R.T + T
+        mve = decode_mve(mean_value_encoding(m), m, fixed, target, tol=1e-12)
+        assert max_rel(mve.verts, target) < 1e-12
+        assert max_rel(decode_laplacian(laplacian_coordinates(m), m, fixed, target).verts, target) > 1e-2
+        ncc = normal_controlled_coordinates(m)
+        once = decode_ncc(ncc, m, fixed, target, max_iter=1)
+        iterated = decode_ncc(ncc, m, fixed, target, max_iter=100, tol=1e-13)
+        assert max_rel(once.verts, target) > 1e-2
+        if s == 1.0:
+            assert max_rel(iterated.verts, target) < 1e-10
+        else:  # delta is not rescaled: the NCC fixed point is not the scaled texture
+            assert max_rel(iterated.verts, target) > 1e-2
+
+
+# ---- MVE Jacobians (§6.3, Prop. 3.3.1) ------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def jac_setup():
+    """A curved closed mesh's encoding, a configuration away from the source, the valences."""
+    v, f = bumpy_torus()
+    m = Meshes(v, f)
+    return mean_value_encoding(m), perturbed(v, 0.03), m.topology.valence
+
+
+def test_exact_jacobian_equals_central_differences(jac_setup):
+    enc, x, _ = jac_setup
+    J = mve_jacobian(x, enc, "exact").to_dense()
+    h = 1e-6
+    flat = x.reshape(-1)
+    steps = h * torch.eye(flat.numel(), dtype=x.dtype)
+    fd = torch.stack([(mve_residual((flat + e).reshape(-1, 3), enc) - mve_residual((flat - e).reshape(-1, 3), enc))
+                      .reshape(-1) for e in steps], 1) / (2 * h)
+    assert (fd - J).abs().max() < 1e-8 * J.abs().max()
+    dense = torch.autograd.functional.jacobian(lambda y: mve_residual(y.reshape(-1, 3), enc).reshape(-1), flat)
+    assert (dense - J).abs().max() < 1e-13
+
+
+def test_frozen_normal_closed_form_equals_autograd_with_the_normal_held(jac_setup):
+    enc, x, _ = jac_setup
+    closed = mve_ring_jacobian(x, enc, "frozen_normal")
+    auto = mve_ring_jacobian(x, enc, "frozen_normal", autograd=True)
+    assert (closed - auto).abs().max() < 1e-13
+    # the frozen normal is an approximation (A5): d n_i / d V matters on a curved mesh
+    assert (mve_ring_jacobian(x, enc, "exact") - closed).abs().max() > 1e-2
+
+
+@pytest.mark.parametrize("kind", ["frozen_normal", "exact", "block_diagonal"])
+def test_jacobian_structure_prop_3_3_1(jac_setup, kind):
+    enc, x, valence = jac_setup
+    J = mve_jacobian(x, enc, kind)
+    assert J.is_coalesced() and J.shape == (3 * enc.n_verts,) * 2
+    D = J.to_dense()
+    eye = torch.eye(3, dtype=x.dtype)
+    for i in range(0, enc.n_verts, 7):
+        assert torch.equal(D[3 * i:3 * i + 3, 3 * i:3 * i + 3], eye)  # dr_i/dv_i = I
+    nnz_per_row = torch.bincount(J.indices()[0], minlength=3 * enc.n_verts)
+    valence = torch.repeat_interleave(valence, 3)
+    bound = 3 * valence + 1 if kind != "block_diagonal" else valence + 1
+    assert torch.equal(nnz_per_row, bound)  # at most 3|N(i)| + 1, all structural entries kept
+    if kind == "block_diagonal":
+        full = mve_jacobian(x, enc, "frozen_normal").to_dense()
+        same_coord = (torch.arange(D.shape[0])[:, None] % 3) == (torch.arange(D.shape[0]) % 3)
+        assert torch.equal(D, full * same_coord)
+
+
+def test_open_mesh_jacobian_rows_of_boundary_vertices_are_empty():
+    v, f = bumpy_grid(6)
+    enc = mean_value_encoding(Meshes(v, f))
+    rows = mve_jacobian(v, enc).indices()[0] // 3
+    assert not bool(enc.interior[rows].logical_not().any())
+    assert set(rows.tolist()) == set(torch.nonzero(enc.interior).reshape(-1).tolist())
+
+
+# ---- Gauss-Newton ---------------------------------------------------------------------------
+
+def test_gauss_newton_from_a_perturbed_start_returns_the_texture():
+    v, f = bumpy_grid()
+    m = Meshes(v, f)
+    enc = mean_value_encoding(m)
+    fixed = m.topology.is_boundary_vertex
+    start = perturbed(v, 0.02)
+    exact = decode_mve(enc, m, fixed, v, init=start, jacobian="exact", tol=1e-13)
+    assert max_rel(exact.verts, v) < 1e-9
+    assert exact.iterations.item() <= 10
+    for jacobian in ("frozen_normal", "block_diagonal"):
+        r = decode_mve(enc, m, fixed, v, init=start, jacobian=jacobian)  # thesis tol 1e-4
+        e = r.energies[:, 0]
+        assert bool((e[1:] <= e[:-1]).all())  # Armijo: the energy never increases
+        assert e[-1] < 1e-6 * e[0] and r.iterations.item() <= 15
+        assert bool(r.run.converged.all())
+
+
+def test_mve_decode_of_a_batch_equals_separate_decodes():
+    meshes = [bumpy_grid(8, seed=0), bumpy_grid(10, seed=3)]
+    batch = Meshes([v for v, _ in meshes], [f for _, f in meshes])
+    enc = mean_value_encoding(batch)
+    fixed = batch.topology.is_boundary_vertex
+    start = perturbed(batch.verts_packed(), 0.02)
+    together = decode_mve(enc, batch, fixed, batch.verts_packed(), init=start)
+    for b, (v, f) in enumerate(meshes):
+        lo, hi = int(batch.vertex_ptr[b]), int(batch.vertex_ptr[b + 1])
+        m = Meshes(v, f)
+        alone = decode_mve(mean_value_encoding(m), m, fixed[lo:hi], v, init=start[lo:hi])
+        assert alone.iterations.item() == together.iterations[b].item()
+        assert torch.allclose(alone.verts, together.verts[lo:hi], atol=1e-12)
+
+
+# ---- flat texture: GTT-MVE = GTT-NCC (Example 1 analysis) -----------------------------------
+
+def test_flat_texture_mve_decode_equals_ncc_decode():
+    v, f = grid(12, 12, jitter=0.35, seed=2)
+    m = Meshes(v, f)
+    ncc, enc = normal_controlled_coordinates(m), mean_value_encoding(m)
+    assert ncc.delta[ncc.interior].abs().max() < 1e-15 and enc.cotangents.abs().max() < 1e-15
+    N = ncc.operator.to_dense()
+    rows = enc.rings.center[:, None].expand_as(enc.rings.neighbor)
+    assert torch.allclose(-N[rows, enc.rings.neighbor] * enc.rings.mask, enc.weights, atol=1e-15)  # same weights
+
+    def on_cylinder(p, radius=0.8):  # the flat patch bent onto a cylinder (a curved base P)
+        a = p[:, 1] / radius
+        return torch.stack([p[:, 0], radius * torch.sin(a), radius * (1 - torch.cos(a))], 1)
+
+    fixed = m.topology.is_boundary_vertex
+    g = torch.Generator().manual_seed(0)
+    interior = torch.nonzero(~fixed).reshape(-1)
+    index = interior[torch.randperm(interior.numel(), generator=g)[:30]]
+    cons = SoftConstraints(index, on_cylinder(v[index]) + 0.01, mu=5.0)
+    a = decode_ncc(ncc, m, fixed, on_cylinder(v), cons, tol=1e-12)
+    for jacobian in ("frozen_normal", "exact"):
+        b = decode_mve(enc, m, fixed, on_cylinder(v), cons, jacobian=jacobian, tol=1e-12)
+        assert (a.verts - b.verts).abs().max() < 1e-10
+        assert torch.allclose(a.penalty, b.penalty, rtol=1e-8)
+    assert (a.verts - on_cylinder(v)).abs().max() > 1e-3  # the constraints really pulled
+
+
+# ---- penalty convention (§4.2) --------------------------------------------------------------
+
+def test_penalty_convention_is_half_mu_and_lambda_maps_per_model():
+    assert SoftConstraints.from_lambda(torch.tensor([0]), torch.zeros(1, 3), 10.0, "lap").mu == 100.0
+    assert SoftConstraints.from_lambda(torch.tensor([0]), torch.zeros(1, 3), 10.0, "ncc").mu == 100.0
+    assert SoftConstraints.from_lambda(torch.tensor([0]), torch.zeros(1, 3), 1.0, "mve").mu == 2.0
+    v, f = bumpy_grid()
+    m = Meshes(v, f)
+    fixed = m.topology.is_boundary_vertex
+    index = torch.tensor([23, 45, 56, 67])
+    cons = SoftConstraints(index, v[index] + torch.tensor([0.0, 0.0, 0.1], dtype=torch.float64), mu=3.0)
+    lap = laplacian_coordinates(m)
+    r = decode_laplacian(lap, m, fixed, v, cons)
+    assert r.mu == 3.0
+    x = r.verts.clone().requires_grad_(True)
+    res = (lap.operator.to_dense() @ x - lap.delta)[~fixed]
+    energy = 0.5 * res.square().sum() + 1.5 * (x[index] - cons.targets).square().sum()  # mu/2 = 1.5
+    (grad,) = torch.autograd.grad(energy, x)
+    assert grad[~fixed].abs().max() < 1e-12  # stationary for exactly this objective
+    assert torch.allclose(r.penalty, 1.5 * (r.verts[index] - cons.targets).square().sum()[None])
+    assert torch.allclose(r.energies[0], r.descriptor_energy + r.penalty)
+    enc = mean_value_encoding(m)
+    mve = decode_mve(enc, m, fixed, v, cons, jacobian="exact", tol=1e-14)
+    x = mve.verts.clone().requires_grad_(True)
+    energy = 0.5 * mve_residual(x, enc).square().sum() + 1.5 * (x[index] - cons.targets).square().sum()
+    (grad,) = torch.autograd.grad(energy, x)
+    assert grad[~fixed].abs().max() < 1e-10
+
+
+# ---- typed errors ---------------------------------------------------------------------------
+
+def test_boundary_only_mesh_has_no_mve():
+    v, f = grid(2, 6)  # a strip: every vertex on the boundary
+    with pytest.raises(InputError, match="no interior vertex"):
+        mean_value_encoding(Meshes(v, f))
+
+
+@pytest.mark.parametrize("model", ["lap", "ncc", "mve"])
+def test_component_without_anchor_is_a_singular_system(model):
+    (v0, f0), (v1, f1) = bumpy_grid(6), icosphere(1)
+    batch = Meshes([v0, v1], [f0, f1])
+    fixed = batch.topology.is_boundary_vertex.clone()  # mesh 1 (closed) gets no anchor
+    v = batch.verts_packed()
+    with pytest.raises(SolverError, match="component 0 of mesh 1"):
+        if model == "lap":
+            decode_laplacian(laplacian_coordinates(batch), batch, fixed, v)
+        elif model == "ncc":
+            decode_ncc(normal_controlled_coordinates(batch), batch, fixed, v)
+        else:
+            decode_mve(mean_value_encoding(batch), batch, fixed, v)
+    # a soft constraint anchors the linear decoders
+    cons = SoftConstraints(torch.tensor([40]), v[40:41], mu=1.0)
+    r = decode_laplacian(laplacian_coordinates(batch), batch, fixed, v, cons)
+    assert max_rel(r.verts, v) < 1e-10
+
+
+def test_mve_needs_three_non_collinear_anchors():
+    v, f = icosphere(1)
+    m = Meshes(v, f)
+    enc = mean_value_encoding(m)
+    fixed = torch.zeros(v.shape[0], dtype=torch.bool)
+    fixed[[0, 1]] = True
+    with pytest.raises(SolverError, match="non-collinear"):
+        decode_mve(enc, m, fixed, v)
+    positions = v.clone()
+    positions[2] = 0.5 * (v[0] + v[1])  # three collinear anchors
+    fixed[2] = True
+    with pytest.raises(SolverError, match="non-collinear"):
+        decode_mve(enc, m, fixed, positions)
+    fixed[5] = True
+    assert max_rel(decode_mve(enc, m, fixed, v).verts, v) < 1e-12
+
+
+def test_mve_boundary_vertices_must_be_fixed():
+    v, f = bumpy_grid(6)
+    m = Meshes(v, f)
+    fixed = m.topology.is_boundary_vertex.clone()
+    fixed[0] = False
+    with pytest.raises(InputError, match="must be fixed"):
+        decode_mve(mean_value_encoding(m), m, fixed, v)
+
+
+@pytest.mark.parametrize("case", ["fixed_length", "fixed_dtype", "positions_shape", "targets_shape", "index_range",
+                                  "mu", "other_mesh", "boundary_rows", "weights", "normals", "decoder_verts",
+                                  "jacobian", "init"])
+def test_mismatched_inputs_raise_input_error(case):
+    v, f = bumpy_grid(6)
+    m = Meshes(v, f)
+    n = v.shape[0]
+    fixed = m.topology.is_boundary_vertex
+    lap, enc = laplacian_coordinates(m), mean_value_encoding(m)
+    with pytest.raises(InputError):
+        if case == "fixed_length":
+            decode_laplacian(lap, m, fixed[:-1], v)
+        elif case == "fixed_dtype":
+            decode_laplacian(lap, m, fixed.double(), v)
+        elif case == "positions_shape":
+            decode_ncc(normal_controlled_coordinates(m), m, fixed, v[:, :2])
+        elif case == "targets_shape":
+            decode_laplacian(lap, m, fixed, v, SoftConstraints(torch.tensor([7, 8]), v[:3], 1.0))
+        elif case == "index_range":
+            decode_mve(enc, m, fixed, v, SoftConstraints(torch.tensor([n]), v[:1], 1.0))
+        elif case == "mu":
+            decode_laplacian(lap, m, fixed, v, SoftConstraints(torch.tensor([7]), v[:1], -1.0))
+        elif case == "other_mesh":
+            decode_laplacian(laplacian_coordinates(Meshes(*bumpy_grid(7))), m, fixed, v)
+        elif case == "boundary_rows":
+            decode_laplacian(lap, m, fixed, v, boundary_rows="none")
+        elif case == "weights":
+            laplacian_coordinates(m, weights="cot")
+        elif case == "normals":
+            normal_controlled_coordinates(m, normals=v[:-1])
+        elif case == "decoder_verts":
+            mve_decoder(v[:-1], enc)
+        elif case == "jacobian":
+            decode_mve(enc, m, fixed, v, jacobian="newton")
+        else:
+            decode_mve(enc, m, fixed, v, init=v[:, :2])
+
+
+def test_gram_is_sorted_and_exact():
+    g = torch.Generator().manual_seed(0)
+    i = torch.randint(0, 40, (2, 200), generator=g)
+    A = torch.sparse_coo_tensor(i, torch.randn(200, generator=g, dtype=torch.float64), (40, 40)).coalesce()
+    H = gram(A)
+    key = H.indices()[0] * 40 + H.indices()[1]
+    assert bool((key[1:] > key[:-1]).all())
+    assert torch.allclose(H.to_dense(), A.to_dense().T @ A.to_dense(), atol=1e-13)

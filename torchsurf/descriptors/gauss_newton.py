@@ -1,0 +1,174 @@
+"""GTT-MVE decode (1.39)/(3.21): Gauss-Newton with Armijo backtracking (spec §6.3).
+
+Minimises ``E(V) = 1/2 sum_{i interior, free} |v_i - F_i(V)|^2 + mu/2 |S V - v̄|^2`` over the
+free vertices. Each iteration solves the SPD system
+``(J^T J + mu S^T S) p = -(J^T r + mu S^T (S V - v̄))`` (free rows and columns of the chosen
+Jacobian; one CHOLMOD factorization for the whole block-diagonal batch), then backtracks per
+mesh from ``alpha = 1`` until ``E(V + alpha p) <= E(V) + c alpha p^T grad E(V)``, with the exact
+gradient by autograd (the frozen-normal ``J^T r`` is only an approximation of it).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from ..errors import InputError, format_indices
+from ..linalg import add_diagonal, factorize, spmm
+from ..loop import Scheme, item_sum, run
+from ..ops.geometry import rowdot
+from ..structures.meshes import Meshes, check_meshes
+from .constraints import SoftConstraints, check_anchored, check_dirichlet
+from .decode import DecodeResult, energy_history, stop_measure
+from .linear import Restriction, gram
+from .mve import (
+    JACOBIANS,
+    MeanValueEncoding,
+    jacobian_pattern,
+    mve_jacobian,
+    mve_residual,
+)
+
+#: Halvings of the step before a mesh's line search gives up for this iteration (step 0).
+MAX_BACKTRACKS = 30
+SHRINK = 0.5
+
+
+class GaussNewtonScheme(Scheme):
+    """Batched Gauss-Newton for MVE; all non-interior vertices are fixed.
+
+    State (packed over the batch): ``verts`` (V, 3); ``energy`` (B,) ``E(V)``; ``alpha`` (B,)
+    the accepted step of the last iteration (0: the line search found no decrease, the mesh
+    keeps its vertices and stops by the rule (3.28)); ``steepest`` (B,) bool, the GN direction
+    was not a descent direction and ``-grad E`` was used instead.
+    """
+
+    main_key = "verts"
+
+    def __init__(self, enc: MeanValueEncoding, meshes: Meshes, fixed: torch.Tensor, cons: SoftConstraints,
+                 init: torch.Tensor, jacobian: str, armijo_c: float):
+        self.enc, self.cons, self.init_verts, self.jacobian, self.c = enc, cons, init, jacobian, armijo_c
+        self.n_items, self.vb = len(meshes), meshes.vertex_batch
+        self.free = ~fixed
+        self.free_ids = torch.nonzero(self.free).reshape(-1)
+        free3 = self.free.repeat_interleave(3)
+        self.restrict = Restriction(jacobian_pattern(enc, jacobian)[0].indices, free3, free3)
+        self.penalty_diag = cons.diagonal(fixed.shape[0], init)[self.free].repeat_interleave(3)
+
+    def item_index(self):
+        return {"verts": self.vb}
+
+    def terms(self, verts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B,) ``1/2 |r_free|^2`` and (B,) penalty per mesh (differentiable)."""
+        r = mve_residual(verts, self.enc)
+        fid = verts.new_zeros(self.n_items).index_add_(0, self.vb, 0.5 * rowdot(r, r) * self.free)
+        return fid, self.cons.penalty(verts, self.vb, self.n_items)
+
+    def energy(self, verts: torch.Tensor) -> torch.Tensor:
+        fid, pen = self.terms(verts)
+        return fid + pen
+
+    def init(self):
+        v = self.init_verts
+        zeros = v.new_zeros(self.n_items)
+        return {"verts": v, "energy": self.energy(v), "alpha": zeros,
+                "steepest": torch.zeros(self.n_items, dtype=torch.bool, device=v.device)}
+
+    def direction(self, verts: torch.Tensor) -> torch.Tensor:
+        """(V, 3) Gauss-Newton step ``p`` (zero on fixed rows)."""
+        if not self.free_ids.numel():
+            return torch.zeros_like(verts)
+        r = mve_residual(verts, self.enc)[self.free_ids].reshape(-1)
+        J, Jt = self.restrict(mve_jacobian(verts, self.enc, self.jacobian))
+        g = spmm(Jt, r) + self.cons.gradient(verts)[self.free_ids].reshape(-1)
+        H = add_diagonal(gram(J, Jt), self.penalty_diag)
+        p = -factorize(H).solve(g)
+        return torch.zeros_like(verts).index_copy(0, self.free_ids, p.reshape(-1, 3))
+
+    def step(self, state, active):
+        v, energy = state["verts"], state["energy"]
+        with torch.enable_grad():
+            x = v.detach().requires_grad_(True)
+            (grad,) = torch.autograd.grad(self.energy(x).sum(), x)
+        grad = grad * self.free[:, None]
+        p = self.direction(v)
+        slope = item_sum(rowdot(p, grad), self.vb, self.n_items)
+        grad_sq = item_sum(rowdot(grad, grad), self.vb, self.n_items)
+        steepest = (slope >= 0) & (grad_sq > 0)  # frozen normals can miss descent: fall back
+        p = torch.where(steepest[self.vb, None], -grad, p)
+        slope = torch.where(steepest, -grad_sq, slope)
+        alpha = torch.ones_like(energy)
+        accepted = torch.zeros_like(energy)
+        new, new_energy = v, energy
+        pending = active & (slope < 0)
+        for _ in range(MAX_BACKTRACKS + 1):
+            if not bool(pending.any()):
+                break
+            trial = v + (alpha * pending)[self.vb, None] * p
+            trial_energy = self.energy(trial)
+            ok = pending & (trial_energy <= energy + self.c * alpha * slope)
+            new = torch.where(ok[self.vb, None], trial, new)
+            new_energy = torch.where(ok, trial_energy, new_energy)
+            accepted = torch.where(ok, alpha, accepted)
+            pending = pending & ~ok
+            alpha = torch.where(pending, alpha * SHRINK, alpha)
+        return {"verts": new, "energy": new_energy, "alpha": accepted, "steepest": steepest}
+
+    def residuals(self, state, prev):
+        return stop_measure(state["verts"], prev["verts"], state["energy"], prev["energy"], self.vb, self.n_items)
+
+    def energies(self, state):
+        return state["energy"]
+
+
+def decode_mve(enc: MeanValueEncoding, meshes: Meshes, fixed: torch.Tensor, fixed_positions: torch.Tensor,
+               constraints: SoftConstraints | None = None, init: torch.Tensor | None = None,
+               jacobian: str = "frozen_normal", max_iter: int = 100, tol: float = 1e-4, armijo_c: float = 1e-4,
+               progress: bool = False) -> DecodeResult:
+    """GTT-MVE: ``argmin_V 1/2 |V - F(V; w, b)|^2 + mu/2 |S V - v̄|^2`` with ``V_B`` fixed.
+
+    Args:
+        enc: :func:`~torchsurf.descriptors.mean_value_encoding` of the source.
+        meshes: the batch to decode (same topology as the source).
+        fixed: (V,) bool Dirichlet vertices; must include every non-interior vertex (they
+            have no descriptor). fixed_positions: (V, 3), read where fixed.
+        constraints: optional soft constraints (``mu = 2 lambda`` in the thesis' terms).
+        init: (V, 3) first iterate; default the batch's vertices (``V^(0) = V_S``, spec §6.3);
+            fixed rows are replaced by ``fixed_positions``.
+        jacobian: ``"frozen_normal"`` (thesis (3.23), default), ``"exact"`` or
+            ``"block_diagonal"`` (see :func:`~torchsurf.descriptors.mve_jacobian`).
+        max_iter, tol: stop rule (3.28) with ``eps`` in the denominators; armijo_c: the
+            sufficient-decrease constant ``c`` (backtracking from 1, halving, at most 30 times).
+        progress: show the loop's progress bar.
+
+    Raises:
+        InputError: bad shapes or options, or a free non-interior vertex.
+        SolverError: a component without 3 non-collinear anchors (singular system).
+    """
+    where = "decode_mve"
+    check_meshes(meshes, where)
+    if not isinstance(enc, MeanValueEncoding):
+        raise InputError(f"{where} takes a MeanValueEncoding, got {type(enc).__name__}")
+    v = meshes.verts_packed().detach()
+    if enc.n_verts != v.shape[0]:
+        raise InputError(f"{where}: the encoding has {enc.n_verts} vertices, the batch {v.shape[0]}")
+    if jacobian not in JACOBIANS:
+        raise InputError(f"{where}: jacobian must be one of {JACOBIANS}, got {jacobian!r}")
+    if not 0 < armijo_c < 1:
+        raise InputError(f"{where}: armijo_c must be in (0, 1), got {armijo_c!r}")
+    fixed, fixed_positions, cons = check_dirichlet(meshes, fixed, fixed_positions, constraints, where)
+    loose = torch.nonzero(~enc.interior & ~fixed).reshape(-1)
+    if loose.numel():
+        raise InputError(f"{where}: vertices {format_indices(loose.tolist())} have no MVE descriptor (boundary, "
+                         "isolated or non-manifold) and must be fixed")
+    check_anchored(meshes, fixed, fixed_positions, cons, where, non_collinear=True)
+    if init is None:
+        init = v
+    elif not isinstance(init, torch.Tensor) or init.shape != v.shape:
+        raise InputError(f"{where}: init must have shape {tuple(v.shape)}, got "
+                         f"{tuple(init.shape) if isinstance(init, torch.Tensor) else type(init).__name__}")
+    init = torch.where(fixed[:, None], fixed_positions, init.detach().to(v))
+    scheme = GaussNewtonScheme(enc, meshes, fixed, cons, init, jacobian, armijo_c)
+    result = run(scheme, max_iter=max_iter, tol=tol, progress=progress)
+    verts = result.state["verts"]
+    fid, pen = scheme.terms(verts)
+    return DecodeResult(verts, result.iterations, result, energy_history(result), fid, pen, cons.mu)

@@ -1,0 +1,215 @@
+"""Mean value encoding (Kraevoy & Sheffer; thesis (1.34)-(1.39), spec ch. 3 §2.3-§2.4, §6.3).
+
+Per interior vertex ``i`` with ring ``v_j`` (counter-clockwise, ``j = 1..d_i``):
+
+* ``n_i``: the ring normal (1.34), from the neighbours only; ``N_i = I - n_i n_i^T``;
+* ``w_ij``: mean-value weights of ``v'_i`` in the ring projected on the plane through the ring
+  centroid ``l_i`` normal to ``n_i`` (signed angles, §2.4);
+* ``b_ij = <v_i - v_j, n_i> / |N_i (v_i - v_j)|``: the cotangent of the angle between the edge
+  and the normal, so ``b_ij |v'_i - v'_j| = <v_i - v_j, n_i>``.
+
+The decoder (1.38) ``F_i(V) = u_i + (sum_j w_ij b_ij |N_i (u_i - v_j)|) n_i``,
+``u_i = sum_k w_ik v_k``, recomputes ``n_i`` from the current ring and does not depend on
+``v_i``; ``F(V_S) = V_S`` exactly, and ``F(sRV + t) = sR F(V) + t`` for fixed ``(w, b)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+
+from ..errors import InputError, format_indices
+from ..ops.assembly import Pattern, entry_pattern
+from ..ops.geometry import _safe_norm, gather_rows
+from ..structures.meshes import Meshes, check_meshes
+from .rings import PaddedRings, closed_ring_vertices, padded_rings, ring_normal
+from .weights import projected_mean_value_weights, row_normalize
+
+JACOBIANS = ("frozen_normal", "exact", "block_diagonal")
+
+
+@dataclass(frozen=True)
+class MeanValueEncoding:
+    """The MVE of a packed batch: half-edge data ``(w, b)`` on the rings of interior vertices.
+
+    Attributes:
+        interior: (V,) bool, encoded vertices (closed manifold rings). The others have no
+            descriptor: decoders copy them and decodes need them fixed.
+        rings: :class:`~torchsurf.descriptors.rings.PaddedRings` of the ``n`` interior
+            vertices (``rings.center``), ``K`` = largest valence.
+        weights: (n, K) ``w_ij`` (rows sum to one), zero on padding.
+        cotangents: (n, K) ``b_ij``, zero on padding.
+        normals: (V, 3) source ring normals ``n_i`` (zero on non-interior rows).
+        delta: (V, 3) ``delta_M = <v_i - l_i, n_i> n_i = v_i - v'_i`` (1.37), zero off the interior.
+        fallback: (V,) bool, interior rows whose signed weights summed to (almost) zero and
+            were made uniform (decode exactness is lost on them).
+    """
+
+    interior: torch.Tensor
+    rings: PaddedRings
+    weights: torch.Tensor
+    cotangents: torch.Tensor
+    normals: torch.Tensor
+    delta: torch.Tensor
+    fallback: torch.Tensor
+    cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def n_verts(self) -> int:
+        return self.interior.shape[0]
+
+
+def mean_value_encoding(meshes: Meshes) -> MeanValueEncoding:
+    """Encode the vertices of ``meshes`` by MVE (computed once on the source, then frozen).
+
+    Raises:
+        InputError: a mesh of the batch has no interior vertex (e.g. a boundary-only strip), or
+            an interior ring has zero vector area (its normal (1.34) is undefined).
+    """
+    check_meshes(meshes, "mean_value_encoding")
+    topo, v = meshes.topology, meshes.verts_packed()
+    interior = closed_ring_vertices(topo)
+    per_mesh = torch.zeros(len(meshes), dtype=torch.long, device=v.device).index_add_(
+        0, meshes.vertex_batch, interior.long())
+    if bool((per_mesh == 0).any()):
+        bad = torch.nonzero(per_mesh == 0).reshape(-1).tolist()
+        raise InputError(f"mean_value_encoding: mesh(es) {format_indices(bad)} have no interior vertex (every "
+                         "vertex is on the boundary or non-manifold), so there is nothing to encode")
+    center = torch.nonzero(interior).reshape(-1)
+    rings = padded_rings(topo, center)
+    ring = gather_rows(v, rings.neighbor)
+    centroid, n = ring_normal(ring, rings.mask, rings.nxt)
+    flat = _safe_norm(n) == 0
+    if bool(flat.any()):
+        raise InputError(f"mean_value_encoding: the rings of vertices {format_indices(center[flat].tolist())} "
+                         "have zero vector area, so their MVE normal (1.34) is undefined")
+    normals = torch.zeros_like(v).index_copy(0, center, n)
+    w, fallback = row_normalize(projected_mean_value_weights(v, topo, normals), topo, signed=True)
+    mask = rings.mask.to(v.dtype)
+    weights = w[rings.slot] * mask
+    d = v[center][:, None, :] - ring
+    height = (d * n[:, None, :]).sum(-1)
+    planar = _safe_norm(d - height[..., None] * n[:, None, :]).clamp(min=torch.finfo(v.dtype).tiny)
+    cotangents = height / planar * mask
+    offset = ((v[center] - centroid) * n).sum(-1, keepdim=True) * n
+    delta = torch.zeros_like(v).index_copy(0, center, offset)
+    return MeanValueEncoding(interior, rings, weights, cotangents, normals, delta, fallback & interior)
+
+
+def _check_verts(verts: torch.Tensor, enc: MeanValueEncoding, where: str) -> None:
+    if not isinstance(enc, MeanValueEncoding):
+        raise InputError(f"{where} takes a MeanValueEncoding, got {type(enc).__name__}")
+    if not isinstance(verts, torch.Tensor) or verts.shape != (enc.n_verts, 3):
+        raise InputError(f"{where}: verts must have shape ({enc.n_verts}, 3) like the encoded batch, got "
+                         f"{tuple(verts.shape) if isinstance(verts, torch.Tensor) else type(verts).__name__}")
+    if verts.dtype != enc.weights.dtype or verts.device != enc.weights.device:
+        raise InputError(f"{where}: verts are {verts.dtype} on {verts.device}, the encoding "
+                         f"{enc.weights.dtype} on {enc.weights.device}")
+
+
+def ring_decode(ring: torch.Tensor, ring_for_normal: torch.Tensor, w: torch.Tensor, b: torch.Tensor,
+                mask: torch.Tensor, nxt: torch.Tensor) -> torch.Tensor:
+    """``F_i`` (1.38) of padded rings over any leading dims: ring (..., K, 3) -> (..., 3).
+
+    The normal comes from ``ring_for_normal`` (pass ``ring`` twice; a separate argument lets
+    autograd hold the normal constant, the thesis' frozen-normal Jacobian).
+    """
+    _, n = ring_normal(ring_for_normal, mask, nxt)
+    u = (w[..., None] * ring).sum(-2)
+    e = u[..., None, :] - ring
+    e = e - (e * n[..., None, :]).sum(-1, keepdim=True) * n[..., None, :]
+    s = (w * b * _safe_norm(e)).sum(-1)
+    return u + s[..., None] * n
+
+
+def mve_decoder(verts: torch.Tensor, enc: MeanValueEncoding) -> torch.Tensor:
+    """(V, 3) ``F(V; w, b)`` on interior rows, a copy of ``verts`` elsewhere; differentiable.
+
+    Args:
+        verts: (V, 3) positions of the encoded batch's vertices (any, e.g. a decode iterate).
+    """
+    _check_verts(verts, enc, "mve_decoder")
+    r = enc.rings
+    ring = gather_rows(verts, r.neighbor)
+    return verts.index_copy(0, r.center, ring_decode(ring, ring, enc.weights, enc.cotangents, r.mask, r.nxt))
+
+
+def mve_residual(verts: torch.Tensor, enc: MeanValueEncoding) -> torch.Tensor:
+    """(V, 3) ``r = V - F(V)`` (3.20); exactly zero on non-interior rows; differentiable."""
+    return verts - mve_decoder(verts, enc)
+
+
+def mve_ring_jacobian(verts: torch.Tensor, enc: MeanValueEncoding, kind: str = "frozen_normal",
+                      autograd: bool = False) -> torch.Tensor:
+    """(n, K, 3, 3) blocks ``d r_i / d v_j`` for ``j = rings.neighbor[i, k]`` (zero on padding).
+
+    Block ``[i, k, a, c]`` is the derivative of coordinate ``a`` of ``r_i`` by coordinate ``c``
+    of ``v_j``; ``d r_i / d v_i = I`` is not included (Prop. 3.3.1).
+
+    Args:
+        kind: ``"frozen_normal"``: ``n_i`` held constant, the thesis' (3.23)-(3.24) in the
+            simplified form ``-w_ij [I - n_i (b_ij ê_ij - g_i)^T]`` with ``e_ij = N_i(u_i - v_j)``
+            and ``g_i = sum_k w_ik b_ik ê_ik``; ``"exact"``: also differentiates ``n_i`` (1.34).
+        autograd: compute by ``torch.func`` (vmap of jacrev over the rings) instead of the
+            closed form; required for ``"exact"`` and the test oracle of ``"frozen_normal"``.
+    """
+    _check_verts(verts, enc, "mve_ring_jacobian")
+    if kind not in ("frozen_normal", "exact"):
+        raise InputError(f"mve_ring_jacobian: kind must be 'frozen_normal' or 'exact', got {kind!r}")
+    r = enc.rings
+    ring = gather_rows(verts.detach(), r.neighbor)
+    w, b = enc.weights, enc.cotangents
+    if kind == "exact" or autograd:
+        jac = torch.func.vmap(torch.func.jacrev(ring_decode, argnums=(0, 1)))(ring, ring, w, b, r.mask, r.nxt)
+        dF = jac[0] + jac[1] if kind == "exact" else jac[0]  # (n, 3, K, 3)
+        return -dF.permute(0, 2, 1, 3)
+    _, n = ring_normal(ring, r.mask, r.nxt)
+    u = (w[..., None] * ring).sum(-2)
+    e = u[:, None, :] - ring
+    e = e - (e * n[:, None, :]).sum(-1, keepdim=True) * n[:, None, :]
+    length = _safe_norm(e, keepdim=True)
+    e_hat = torch.where(length > 0, e / length.clamp(min=torch.finfo(e.dtype).tiny), 0.0)
+    g = ((w * b)[..., None] * e_hat).sum(1)
+    q = b[..., None] * e_hat - g[:, None, :]
+    eye = torch.eye(3, dtype=verts.dtype, device=verts.device)
+    return -w[..., None, None] * (eye - n[:, None, :, None] * q[:, :, None, :])
+
+
+def jacobian_pattern(enc: MeanValueEncoding, kind: str) -> tuple[Pattern, torch.Tensor]:
+    """(3V, 3V) pattern of :func:`mve_jacobian` (cached on ``enc``) and the (n, K, 3, 3) mask of
+    the ring-block entries it stores: all 9 (or the 3 diagonal ones for ``"block_diagonal"``)
+    of every real ring entry, in that order, then the identity of the interior rows."""
+    diagonal_blocks = kind == "block_diagonal"
+    key = "jacobian_diagonal" if diagonal_blocks else "jacobian_full"
+    if key not in enc.cache:
+        r = enc.rings
+        a = torch.arange(3, device=r.center.device)
+        rows = (3 * r.center[:, None, None, None] + a[:, None]).expand(*r.neighbor.shape, 3, 3)
+        cols = (3 * r.neighbor[..., None, None] + a).expand(*r.neighbor.shape, 3, 3)
+        entries = a[:, None] == a if diagonal_blocks else torch.ones(3, 3, dtype=torch.bool, device=a.device)
+        keep = r.mask[..., None, None] & entries
+        diag = (3 * r.center[:, None] + a).reshape(-1)
+        n3 = 3 * enc.n_verts
+        enc.cache[key] = (entry_pattern(torch.cat([rows[keep], diag]), torch.cat([cols[keep], diag]), (n3, n3)), keep)
+    return enc.cache[key]
+
+
+def mve_jacobian(verts: torch.Tensor, enc: MeanValueEncoding, kind: str = "frozen_normal") -> torch.Tensor:
+    """(3V, 3V) coalesced sparse COO Jacobian of :func:`mve_residual`, vertex-interleaved.
+
+    Row ``3i + a`` is coordinate ``a`` of ``r_i``, column ``3j + c`` coordinate ``c`` of
+    ``v_j``. Interior rows hold ``I`` on the diagonal block and one block per neighbour (at
+    most ``3 d_i + 1`` entries, Prop. 3.3.1); non-interior rows are empty (``r_i = 0``).
+
+    Args:
+        kind: ``"frozen_normal"`` (thesis (3.23), closed form; default), ``"exact"`` (autograd,
+            with ``d n_i / d V``) or ``"block_diagonal"`` (the frozen-normal Jacobian without
+            the ``a != c`` entries: three decoupled coordinate systems, spec §6.3).
+    """
+    if kind not in JACOBIANS:
+        raise InputError(f"mve_jacobian: kind must be one of {JACOBIANS}, got {kind!r}")
+    blocks = mve_ring_jacobian(verts, enc, "exact" if kind == "exact" else "frozen_normal")
+    pattern, keep = jacobian_pattern(enc, kind)
+    eye = blocks.new_ones(3 * enc.rings.center.shape[0])
+    return pattern.build(torch.cat([blocks[keep], eye]))
