@@ -1,5 +1,6 @@
 """``torchsurf`` command line: ``info`` (mesh report), ``demo`` (the built-in default job) and
-the restoration commands ``denoise``, ``fill-holes`` and ``complete``.
+the restoration commands ``denoise``, ``fill-holes`` and ``complete``, and ``transfer``
+(geometric texture transfer).
 
 Bad input exits with status 2 and a single line on stderr, never a traceback.
 """
@@ -54,6 +55,13 @@ def _restoration(args) -> int:
     return 0
 
 
+def _transfer(args) -> int:
+    from .texture.commands import run_command
+
+    run_command(args)
+    return 0
+
+
 def _add_restoration(sub, name: str, help_text: str, preset: str, inputs: tuple[str, ...]):
     p = sub.add_parser(name, help=help_text)
     for arg in inputs:
@@ -100,6 +108,21 @@ def build_parser() -> argparse.ArgumentParser:
     comp.add_argument("--strip", choices=("adaptive", "smooth", "sharp"), default="adaptive",
                       help="sharp-edge mask on the seam strip (default: adaptive)")
     comp.add_argument("--strip-rings", type=int, default=2, help="strip width in face rings (default 2)")
+    gtt = sub.add_parser("transfer", help="geometric texture transfer onto a disk patch of a mesh (thesis ch. 3)")
+    gtt.add_argument("base", help="base mesh M_I (OBJ, PLY, STL, OFF)")
+    gtt.add_argument("region", help="patch P: text file of 0-based vertex indices, or .npy bool vertex mask")
+    gtt.add_argument("texture", help="gray-scale image, .npy height field (H, W) or geometry image (H, W, 3), "
+                     "or a height-field mesh")
+    gtt.add_argument("out", help="output mesh path")
+    gtt.add_argument("--model", choices=("lap", "ncc", "mve"), help="descriptor model (default: the config's, else ncc)")
+    gtt.add_argument("--config", metavar="FILE", help="YAML parameters (default: built-in, = configs/transfer.yaml)")
+    gtt.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                     help="override one parameter, e.g. --set rate=50 (repeatable)")
+    gtt.add_argument("--report", metavar="JSON", help="write lambda, mu, counts, energies, iterations and times")
+    gtt.add_argument("--render", metavar="PNG", help="write a base / result render coloured by mean curvature")
+    gtt.add_argument("--overwrite", action="store_true", help="replace existing outputs (never an input)")
+    gtt.add_argument("--quiet", action="store_true", help="no progress bar")
+    gtt.set_defaults(func=_transfer)
     return parser
 
 

@@ -1,0 +1,111 @@
+"""The ``transfer`` command of the CLI: ``torchsurf transfer BASE REGION TEXTURE OUT``
+(``--model {lap,ncc,mve} --config FILE --set KEY=VALUE --report JSON --render PNG --quiet
+--overwrite``; the parser lives in :mod:`torchsurf.cli`).
+
+* ``BASE``: the base mesh ``M_I`` (OBJ, PLY, STL, OFF).
+* ``REGION``: the patch ``P``: a text file of 0-based vertex indices (whitespace or one per
+  line), or a ``.npy`` file holding a bool vertex mask or integer vertex indices. ``P`` is the
+  set of faces whose three corners are selected.
+* ``TEXTURE``: a gray-scale image (heights ``amplitude * I`` in pixel spacings, ``I`` in
+  ``[0, 1]``), a ``.npy`` height field (H, W) or geometry image (H, W, 3), or a height-field mesh.
+
+Every output path is checked before any work and written atomically at the end, so an
+interrupted run leaves nothing partial and an input is never overwritten.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..atomic import atomic_path, check_output_path
+from ..errors import InputError
+from ..restoration.params import parse_assignment
+from ..structures.meshes import Meshes
+from .params import load_transfer_params
+from .textures import load_texture
+from .transfer import TransferResult, run_transfer
+
+
+def _outputs(args) -> list[Path]:
+    inputs = [args.base, args.region, args.texture] + ([args.config] if args.config else [])
+    outs = [args.out] + [p for p in (args.report, args.render) if p]
+    if len({Path(p).expanduser().resolve() for p in outs}) != len(outs):
+        raise InputError("the output, --report and --render paths must differ")
+    return [check_output_path(p, args.overwrite, inputs) for p in outs]
+
+
+def read_region(path: str | Path, n_verts: int) -> torch.Tensor:
+    """(V,) bool vertex mask from a text file of vertex indices or a ``.npy`` mask / index array."""
+    p = Path(path)
+    try:
+        ids = np.load(p, allow_pickle=False) if p.suffix.lower() == ".npy" else np.loadtxt(p, dtype=np.int64, ndmin=1)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{p}: cannot read the region ({exc})") from None
+    if ids.dtype == bool:
+        if ids.shape != (n_verts,):
+            raise InputError(f"{p}: a bool region mask must have one entry per base vertex ({n_verts}), "
+                             f"got shape {ids.shape}")
+        return torch.as_tensor(ids)
+    if ids.dtype.kind not in "iu" or ids.ndim != 1:
+        raise InputError(f"{p}: the region must be 0-based vertex indices (integers) or a bool mask, got "
+                         f"{ids.dtype} of shape {ids.shape}")
+    if ids.size == 0 or ids.min() < 0 or ids.max() >= n_verts:
+        raise InputError(f"{p}: region vertex indices must lie in [0, {n_verts}) (0-based)")
+    mask = torch.zeros(n_verts, dtype=torch.bool)
+    mask[torch.as_tensor(ids.astype(np.int64))] = True
+    return mask
+
+
+def run_command(args) -> None:
+    """Execute a parsed ``transfer`` command line (bad input raises typed errors, which the CLI
+    prints as one line with exit status 2).
+
+    ``args``: ``base``, ``region``, ``texture``, ``out``, ``model`` (or ``None``), ``config`` (or
+    ``None``), ``overrides`` (list of ``KEY=VALUE``), ``report``, ``render``, ``overwrite``, ``quiet``.
+    """
+    paths = _outputs(args)
+    overrides = dict(parse_assignment(a) for a in args.overrides)
+    if args.model:
+        overrides["model"] = args.model
+    params = load_transfer_params(args.config, overrides)
+    base = Meshes.load(args.base)
+    mask = read_region(args.region, base.verts_packed().shape[0])
+    texture = load_texture(args.texture, params.amplitude)
+    result = run_transfer(base, mask, texture, params, progress=not args.quiet)
+    report = {"command": "transfer", "base": str(args.base), "region": str(args.region),
+              "texture": str(args.texture), "output": str(args.out),
+              "params": {"config": args.config, **overrides}, **result.report()}
+    result.mesh.save(paths[0], overwrite=args.overwrite)
+    if args.report:
+        with atomic_path(args.report, overwrite=args.overwrite) as tmp:
+            tmp.write_text(json.dumps(report, indent=2))
+    if args.render:
+        render(base, result, args.render, args.overwrite)
+    if not args.quiet:
+        r = report
+        print(f"transfer ({r['model']}, lambda {r['lam']:g}, mu {r['mu']:g}): {r['constraints']} constraints, "
+              f"{r['iterations']} iterations, {r['seconds']['total']:.1f} s; wrote {args.out} "
+              f"({r['output_vertices']} vertices)")
+
+
+def render(base: Meshes, result: TransferResult, path: str | Path, overwrite: bool) -> None:
+    """Base and result side by side, coloured by mean curvature, seen from the patch's normal."""
+    from ..ops import mean_curvature, vertex_normals
+    from ..plot import render_meshes
+
+    v = base.verts_packed()
+    n = vertex_normals(v, base.faces_packed())[result.setup.region.vertices].sum(0)
+    n = n / n.norm().clamp(min=1e-300)
+    view = (math.degrees(math.asin(float(n[2].clamp(-1, 1)))), math.degrees(math.atan2(float(n[1]), float(n[0]))))
+    h0, h1 = mean_curvature(base), mean_curvature(result.mesh)
+    finite = h1[torch.isfinite(h1)].abs()
+    limit = float(torch.quantile(finite, 0.99)) if finite.numel() else 1.0
+    out = result.mesh
+    render_meshes([(v, base.faces_packed(), h0), (out.verts_packed(), out.faces_packed(), h1)], path,
+                  titles=["base", f"GTT-{result.params.model.upper()}"], cmap="coolwarm", vmin=-limit,
+                  vmax=limit or None, view=view, colorbar_label="mean curvature", overwrite=overwrite)

@@ -1,0 +1,70 @@
+"""Disk parametrisation onto the common unit circle ``Omega`` (spec §7 step 5).
+
+Both ``P`` and the texture's flat rest grid are mapped by a Tutte-type fixed-boundary map
+(thesis (1.9)): the boundary loop is pinned on the unit circle at prescribed angles and every
+interior vertex is the weighted mean of its neighbours, ``(I - W) u = 0`` with row-stochastic
+``W``. Floater's mean-value weights (the default) are positive, so with the convex (circular)
+boundary the map is a bijection (Tutte / Floater); cotangent weights are the harmonic choice
+and may fold on obtuse triangles.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from ..errors import InputError
+from ..linalg import solve
+from ..ops.laplacian import laplacian
+from ..structures.meshes import Meshes
+
+PARAM_WEIGHTS = ("mean_value", "cotan", "uniform")
+
+
+def circle_angles(positions: torch.Tensor) -> torch.Tensor:
+    """(n,) angles ``theta_k = 2 pi s_k / L`` of a closed polygon (n, 3): ``s_k`` the arc length
+    from vertex 0 to vertex ``k``, ``L`` the perimeter (spec §7 step 5)."""
+    step = (positions.roll(-1, 0) - positions).norm(dim=1)
+    s = torch.cat([step.new_zeros(1), step.cumsum(0)[:-1]])
+    return 2 * math.pi * s / step.sum()
+
+
+def tutte_disk(verts: torch.Tensor, faces: torch.Tensor, loop: torch.Tensor, angles: torch.Tensor,
+               weights: str = "mean_value") -> torch.Tensor:
+    """(V, 2) fixed-boundary map of a disk mesh onto the unit circle.
+
+    Args:
+        verts: (V, 3) float64 positions; faces: (F, 3) long (every vertex used).
+        loop: (n_b,) the boundary loop; angles: (n_b,) its angles on the circle (increasing for
+            a counter-clockwise image).
+        weights: ``"mean_value"``, ``"cotan"`` or ``"uniform"``, normalised per row.
+    """
+    if weights not in PARAM_WEIGHTS:
+        raise InputError(f"parametrisation weights must be one of {PARAM_WEIGHTS}, got {weights!r}")
+    n = verts.shape[0]
+    L = laplacian(Meshes(verts, faces, validate=False), weights, "row")
+    uv = verts.new_zeros(n, 2)
+    uv[loop] = torch.stack([torch.cos(angles), torch.sin(angles)], 1).to(verts)
+    rank = torch.full((n,), -1, dtype=torch.long)
+    free = torch.ones(n, dtype=torch.bool)
+    free[loop] = False
+    n_free = int(free.sum())
+    if n_free == 0:
+        return uv
+    rank[free] = torch.arange(n_free)
+    (r, c), val = L.indices(), L.values()
+    ri, ci = rank[r], rank[c]
+    inner = (ri >= 0) & (ci >= 0)
+    rim = (ri >= 0) & (ci < 0)
+    A = torch.sparse_coo_tensor(torch.stack([ri[inner], ci[inner]]), val[inner], (n_free, n_free)).coalesce()
+    rhs = uv.new_zeros(n_free, 2).index_add_(0, ri[rim], -val[rim, None] * uv[c[rim]])
+    uv[free] = solve(A, rhs)
+    return uv
+
+
+def signed_areas(uv: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """(F,) signed areas of the faces in the plane (positive: counter-clockwise)."""
+    p = uv[faces]
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
