@@ -30,7 +30,7 @@ def test_config_file_matches_defaults_and_is_validated(tmp_path):
                           ("noise: {gamma: big}\n", "noise.gamma must be float"),
                           ("denoise: {preset: fast}\n", "denoise.preset must be one of"),
                           ("denoise: {overrides: {lam: -1}}\n", "lam must be >= 0"),
-                          ("noise: [\n", "invalid YAML")):
+                          ("noise: [\n", "not valid YAML")):
         bad.write_text(text)
         with pytest.raises(InputError, match=message):
             load_config(bad)

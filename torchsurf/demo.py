@@ -11,6 +11,7 @@ from pathlib import Path
 import torch
 
 from .atomic import atomic_path, check_output_path
+from .config import read_yaml_mapping
 from .errors import InputError
 from .ops import mean_curvature
 from .plot import plot_convergence, render_meshes
@@ -37,20 +38,11 @@ OUTPUTS = ("noisy.obj", "denoised.obj", "before_after.png", "convergence.png", "
 
 def load_config(path: str | Path | None) -> dict:
     """:data:`DEFAULT_CONFIG` updated from a YAML file; unknown or mistyped keys are errors."""
-    import yaml
-
     config = {section: dict(values) for section, values in DEFAULT_CONFIG.items()}
     if path is None:
         return config
     p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text()) or {}
-    except OSError as exc:
-        raise InputError(f"{p}: cannot read config ({exc.strerror})") from None
-    except yaml.YAMLError as exc:
-        raise InputError(f"{p}: invalid YAML ({str(exc).splitlines()[0]})") from None
-    if not isinstance(data, dict):
-        raise InputError(f"{p}: the config must be a mapping of sections {sorted(config)}")
+    data = read_yaml_mapping(p, f"the config (sections {sorted(config)})")
     for section, values in data.items():
         if section not in config or not isinstance(values, dict):
             raise InputError(f"{p}: unknown section {section!r}; expected one of {sorted(config)}")

@@ -10,9 +10,10 @@ from __future__ import annotations
 import dataclasses
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 
+from ..config import read_yaml_mapping, typed_fields
 from ..errors import InputError
 
 N_SOLVERS = ("cg", "direct")
@@ -106,22 +107,7 @@ PRESETS: dict[str, dict] = {
 
 def from_mapping(values: Mapping, where: str) -> RestorationParams:
     """:class:`RestorationParams` from a dict, naming ``where`` in errors about unknown keys or types."""
-    if not isinstance(values, Mapping):
-        raise InputError(f"{where}: restoration parameters must be a mapping, got {type(values).__name__}")
-    known = {f.name: f.type for f in fields(RestorationParams)}
-    unknown = sorted(set(values) - set(known))
-    if unknown:
-        raise InputError(f"{where}: unknown restoration parameters {unknown}; known: {sorted(known)}")
-    defaults = RestorationParams()
-    out = {}
-    for key, value in values.items():
-        kind = type(getattr(defaults, key))
-        if kind is float and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        if not isinstance(value, kind) or isinstance(value, bool):
-            raise InputError(f"{where}: restoration parameter {key} must be {kind.__name__}, got {value!r}")
-        out[key] = value
-    return RestorationParams(**out)
+    return RestorationParams(**typed_fields(RestorationParams, values, where, "restoration"))
 
 
 def parse_assignment(text: str) -> tuple[str, object]:
@@ -140,8 +126,6 @@ def load_params(source: str | os.PathLike | Mapping | RestorationParams | None =
 
     ``None`` gives the ``"denoise-gaussian"`` preset.
     """
-    import yaml
-
     if isinstance(source, RestorationParams):
         base, where = dataclasses.asdict(source), "params"
     elif source is None or (isinstance(source, str) and source in PRESETS):
@@ -150,12 +134,7 @@ def load_params(source: str | os.PathLike | Mapping | RestorationParams | None =
     elif isinstance(source, Mapping):
         base, where = dict(source), "params"
     else:
-        path = Path(source)
-        if not path.is_file():
-            raise InputError(f"{path}: no such parameter file (or preset; presets: {sorted(PRESETS)})")
-        try:
-            base = yaml.safe_load(path.read_text()) or {}
-        except yaml.YAMLError as exc:
-            raise InputError(f"{path}: not valid YAML: {str(exc).splitlines()[0]}") from None
-        where = str(path)
+        if not Path(source).is_file():
+            raise InputError(f"{source}: no such parameter file (or preset; presets: {sorted(PRESETS)})")
+        base, where = read_yaml_mapping(source, "restoration parameters"), str(source)
     return from_mapping({**base, **(overrides or {})}, where)

@@ -11,9 +11,10 @@ from __future__ import annotations
 import dataclasses
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 
+from ..config import read_yaml_mapping, typed_fields
 from ..errors import InputError
 from .boundary import REFINE_RULES
 from .param import PARAM_WEIGHTS
@@ -126,30 +127,8 @@ class TransferParams:
 
 def from_mapping(values: Mapping, where: str) -> TransferParams:
     """:class:`TransferParams` from a flat dict, naming ``where`` in errors."""
-    if not isinstance(values, Mapping):
-        raise InputError(f"{where}: transfer parameters must be a mapping, got {type(values).__name__}")
-    defaults = TransferParams()
-    known = {f.name for f in fields(TransferParams)}
-    unknown = sorted(set(values) - known)
-    if unknown:
-        raise InputError(f"{where}: unknown transfer parameters {unknown}; known: {sorted(known)}")
-    out = {}
-    for key, value in values.items():
-        kind = _OPTIONAL.get(key, type(getattr(defaults, key)))
-        if key == "start_offset":
-            ok = isinstance(value, (int, str)) and not isinstance(value, bool)
-        elif value is None:
-            ok = key in _OPTIONAL
-        else:
-            if kind is float and isinstance(value, int) and not isinstance(value, bool):
-                value = float(value)
-            if kind is list and isinstance(value, tuple):
-                value = list(value)
-            ok = isinstance(value, kind) and not isinstance(value, bool)
-        if not ok:
-            raise InputError(f"{where}: transfer parameter {key} must be {kind.__name__}, got {value!r}")
-        out[key] = value
-    return TransferParams(**out)
+    kinds = {**_OPTIONAL, "start_offset": (int, str)}
+    return TransferParams(**typed_fields(TransferParams, values, where, "transfer", kinds, nullable=set(_OPTIONAL)))
 
 
 def load_transfer_params(source: str | os.PathLike | Mapping | TransferParams | None = None,
@@ -157,8 +136,6 @@ def load_transfer_params(source: str | os.PathLike | Mapping | TransferParams | 
     """Parameters from a YAML file, a mapping or a params object (``None``: the defaults), then
     ``overrides``. A mapping may hold sections ``lap:``, ``ncc:``, ``mve:`` whose values apply
     only when that model is selected (after the top-level values, before ``overrides``)."""
-    import yaml
-
     if isinstance(source, TransferParams):
         base, where = dataclasses.asdict(source), "params"
     elif source is None:
@@ -166,16 +143,9 @@ def load_transfer_params(source: str | os.PathLike | Mapping | TransferParams | 
     elif isinstance(source, Mapping):
         base, where = dict(source), "params"
     else:
-        path = Path(source)
-        if not path.is_file():
-            raise InputError(f"{path}: no such transfer parameter file")
-        try:
-            base = yaml.safe_load(path.read_text()) or {}
-        except yaml.YAMLError as exc:
-            raise InputError(f"{path}: not valid YAML: {str(exc).splitlines()[0]}") from None
-        if not isinstance(base, Mapping):
-            raise InputError(f"{path}: transfer parameters must be a mapping, got {type(base).__name__}")
-        where = str(path)
+        if not Path(source).is_file():
+            raise InputError(f"{source}: no such transfer parameter file")
+        base, where = read_yaml_mapping(source, "transfer parameters"), str(source)
     overrides, base = dict(overrides or {}), dict(base)
     sections = {m: base.pop(m, None) or {} for m in MODELS}
     model = overrides.get("model", base.get("model", TransferParams.model))

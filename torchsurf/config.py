@@ -1,0 +1,69 @@
+"""Reading parameter files: YAML mappings and typed dataclass fields, with errors naming the
+file (or the call) and the offending key."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from dataclasses import fields
+from pathlib import Path
+
+from .errors import InputError
+
+
+def read_yaml_mapping(path: str | os.PathLike, what: str) -> dict:
+    """The mapping stored in a YAML file (an empty file is ``{}``).
+
+    Raises:
+        InputError: the file is missing or unreadable, not YAML, or not a mapping of ``what``.
+    """
+    import yaml
+
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text())
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read {what} ({exc.strerror})") from None
+    except yaml.YAMLError as exc:
+        raise InputError(f"{p}: not valid YAML: {str(exc).splitlines()[0]}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, Mapping):
+        raise InputError(f"{p}: {what} must be a mapping, got {type(data).__name__}")
+    return dict(data)
+
+
+def typed_fields(cls, values, where: str, what: str, kinds: Mapping | None = None, nullable=()) -> dict:
+    """Check ``values`` against the fields of the dataclass ``cls`` (defaults constructible).
+
+    Each value must have the type of the field's default (``kinds`` overrides it: a type or a
+    tuple of types); ints are accepted for floats, tuples for lists, ``None`` for ``nullable``
+    keys; bools only for bool fields.
+
+    Returns:
+        the values, converted, ready for ``cls(**values)``.
+    Raises:
+        InputError: ``values`` is not a mapping, or has unknown keys or mistyped values.
+    """
+    if not isinstance(values, Mapping):
+        raise InputError(f"{where}: {what} parameters must be a mapping, got {type(values).__name__}")
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise InputError(f"{where}: unknown {what} parameters {unknown}; known: {sorted(known)}")
+    defaults = cls()
+    out = {}
+    for key, value in values.items():
+        kind = (kinds or {}).get(key, type(getattr(defaults, key)))
+        if value is None and key in nullable:
+            out[key] = None
+            continue
+        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if kind is list and isinstance(value, tuple):
+            value = list(value)
+        if not isinstance(value, kind) or (isinstance(value, bool) and kind is not bool):
+            name = kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
+            raise InputError(f"{where}: {what} parameter {key} must be {name}, got {value!r}")
+        out[key] = value
+    return out
