@@ -1,7 +1,7 @@
-"""``torchsurf`` command line: ``info`` (mesh report), ``demo`` (the built-in default job) and
-the restoration commands ``denoise``, ``fill-holes`` and ``complete``, and ``transfer``
-(geometric texture transfer).
+"""``torchsurf`` command line: mesh info, the demo, restoration and texture transfer.
 
+Commands: ``info`` (mesh report), ``demo`` (the built-in default job), the restoration commands
+``denoise``, ``fill-holes`` and ``complete``, and ``transfer`` (geometric texture transfer).
 Bad input exits with status 2 and a single line on stderr, never a traceback.
 """
 
