@@ -20,23 +20,20 @@ import torch
 from benchkit import parse_args
 
 from torchsurf.descriptors import mean_value_encoding, mve_jacobian
-from torchsurf.linalg import add_diagonal, cholmod_available, clear_cache, factorize
+from torchsurf.linalg import (
+    Restriction,
+    add_diagonal,
+    cholmod_available,
+    clear_cache,
+    factorize,
+    gram,
+)
 from torchsurf.texture import TransferParams, prepare_transfer, transfer
 from torchsurf.texture.examples import egg_crate, parametric_surface
 
 #: Fig. 3.10, the 150 x 150 columns: (mean seconds per transfer, mean GN iterations)
 THESIS_150 = ((17.99, 4.5), (33.17, 8.0))
 THESIS_RANGE = (5.56, 33.17)
-
-
-def free_block(A: torch.Tensor, free: torch.Tensor) -> torch.Tensor:
-    """Coalesced COO ``A[free][:, free]`` for a (n, n) COO ``A`` and a bool mask ``free`` (n,)."""
-    A = A.coalesce()
-    i, j = A.indices()
-    keep = free[i] & free[j]
-    new = torch.cumsum(free.long(), 0) - 1
-    m = int(free.sum())
-    return torch.sparse_coo_tensor(torch.stack([new[i[keep]], new[j[keep]]]), A.values()[keep], (m, m)).coalesce()
 
 
 def gn_parts(base, mask, texture, jacobian: str) -> dict:
@@ -48,10 +45,10 @@ def gn_parts(base, mask, texture, jacobian: str) -> dict:
     v = torch.where(s.fixed[:, None], s.fixed_positions, s.texture.verts)
     free3 = (~s.fixed).repeat_interleave(3)
     out, t0 = {}, time.perf_counter()
-    J = free_block(mve_jacobian(v, enc, jacobian), free3)
+    A = mve_jacobian(v, enc, jacobian)
+    J, Jt = Restriction(A.indices(), free3, free3)(A)
     out["jacobian"], t0 = time.perf_counter() - t0, time.perf_counter()
-    H = add_diagonal(torch.sparse.mm(J.t().coalesce(), J).coalesce(),
-                     torch.full((J.shape[0],), s.params.mu, dtype=torch.float64))
+    H = add_diagonal(gram(J, Jt), torch.full((J.shape[0],), s.params.mu, dtype=torch.float64))
     out["J^T J"], t0 = time.perf_counter() - t0, time.perf_counter()
     clear_cache()
     f = factorize(H)

@@ -20,9 +20,9 @@ from torchsurf.descriptors import (
     mve_ring_jacobian,
     normal_controlled_coordinates,
 )
-from torchsurf.descriptors.linear import gram
 from torchsurf.descriptors.weights import row_normalize
 from torchsurf.errors import InputError, SolverError
+from torchsurf.linalg import gram
 from torchsurf.ops import vertex_normals
 from torchsurf.structures import Meshes, grid, icosphere, torus
 

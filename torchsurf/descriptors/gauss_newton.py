@@ -13,13 +13,12 @@ from __future__ import annotations
 import torch
 
 from ..errors import InputError, format_indices
-from ..linalg import add_diagonal, factorize, spmm
+from ..linalg import Restriction, add_diagonal, factorize, gram, spmm
 from ..loop import Scheme, item_sum, run
 from ..ops.geometry import rowdot
 from ..structures.meshes import Meshes, check_meshes
 from .constraints import SoftConstraints, check_anchored, check_dirichlet
 from .decode import DecodeResult, energy_history, stop_measure
-from .linear import Restriction, gram
 from .mve import (
     JACOBIANS,
     MeanValueEncoding,

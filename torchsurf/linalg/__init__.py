@@ -6,10 +6,11 @@ on scikit-sparse when installed). Matrices are coalesced 2-D ``torch.sparse_coo_
 
 from .direct import Factorization, cache_info, cholmod_available, clear_cache, factorize, solve
 from .krylov import KrylovResult, bicgstab, cg
+from .restriction import Restriction, gram
 from .sparse import SparseMatrix, add_diagonal, from_scipy, spmm, to_scipy
 
 __all__ = [
     "spmm", "SparseMatrix", "add_diagonal", "to_scipy", "from_scipy",
-    "cg", "bicgstab", "KrylovResult",
+    "cg", "bicgstab", "KrylovResult", "Restriction", "gram",
     "solve", "factorize", "Factorization", "cache_info", "clear_cache", "cholmod_available",
 ]

@@ -15,7 +15,7 @@ import math
 import torch
 
 from ..errors import InputError
-from ..linalg import solve
+from ..linalg import Restriction, solve, spmm
 from ..ops.laplacian import laplacian
 from ..structures.meshes import Meshes
 
@@ -46,20 +46,13 @@ def tutte_disk(verts: torch.Tensor, faces: torch.Tensor, loop: torch.Tensor, ang
     L = laplacian(Meshes(verts, faces, validate=False), weights, "row")
     uv = verts.new_zeros(n, 2)
     uv[loop] = torch.stack([torch.cos(angles), torch.sin(angles)], 1).to(verts)
-    rank = torch.full((n,), -1, dtype=torch.long)
-    free = torch.ones(n, dtype=torch.bool)
+    free = torch.ones(n, dtype=torch.bool, device=verts.device)
     free[loop] = False
-    n_free = int(free.sum())
-    if n_free == 0:
+    if not bool(free.any()):
         return uv
-    rank[free] = torch.arange(n_free)
-    (r, c), val = L.indices(), L.values()
-    ri, ci = rank[r], rank[c]
-    inner = (ri >= 0) & (ci >= 0)
-    rim = (ri >= 0) & (ci < 0)
-    A = torch.sparse_coo_tensor(torch.stack([ri[inner], ci[inner]]), val[inner], (n_free, n_free)).coalesce()
-    rhs = uv.new_zeros(n_free, 2).index_add_(0, ri[rim], -val[rim, None] * uv[c[rim]])
-    uv[free] = solve(A, rhs)
+    inner, _ = Restriction(L.indices(), free, free)(L)
+    rim, _ = Restriction(L.indices(), free, ~free)(L)
+    uv[free] = solve(inner, -spmm(rim, uv[~free]))  # the fixed circle moved to the right-hand side
     return uv
 
 
