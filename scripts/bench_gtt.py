@@ -67,14 +67,15 @@ def main() -> None:
     mask = surface.patch_mask((-math.pi / 4, math.pi / 4), (-math.pi / 4, math.pi / 4))
     texture = egg_crate(n, bumps=4, height=0.05)
     print(f"texture {n}x{n}, sphere patch; CHOLMOD via scikit-sparse: {cholmod_available()}")
-    for jacobian in ("frozen_normal", "block_diagonal"):
-        r = transfer(base, mask, texture, model="mve", jacobian=jacobian)
+    for jacobian, gn_solver in (("frozen_normal", "direct"), ("block_diagonal", "direct"),
+                                ("frozen_normal", "pcg"), ("block_diagonal", "pcg")):
+        r = transfer(base, mask, texture, model="mve", jacobian=jacobian, gn_solver=gn_solver)
         rep = r.report()
         times = r.history.times
         per_it = torch.diff(times, prepend=times.new_zeros(1))
         setup = sum(r.timings[k] for k in ("region", "boundary", "parametrize", "constraints", "assemble"))
         parts = gn_parts(base, mask, texture, jacobian)
-        print(f"\nGTT-MVE, jacobian={jacobian}: {parts['unknowns']} unknowns, J^T J + mu S^T S with "
+        print(f"\nGTT-MVE, jacobian={jacobian}, gn_solver={gn_solver}: {parts['unknowns']} unknowns, J^T J + mu S^T S with "
               f"{parts['nnz']} non-zeros ({parts['backend']})")
         print(f"  total {r.timings['total']:.2f} s = setup {setup:.2f} s + encode {r.timings['encode']:.2f} s + "
               f"Gauss-Newton {r.timings['solve']:.2f} s ({rep['iterations']} iterations, {rep['stop_reason']}, "

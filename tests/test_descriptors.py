@@ -316,6 +316,23 @@ def test_gauss_newton_from_a_perturbed_start_returns_the_texture():
         assert bool(r.run.converged.all())
 
 
+def test_pcg_gauss_newton_takes_the_direct_solver_steps():
+    """gn_solver='pcg' (CG preconditioned by one block-diagonal factorization) converges to
+    the direct solver's iterates: same iteration count, same vertices to the CG tolerance."""
+    v, f = bumpy_grid()
+    m = Meshes(v, f)
+    enc = mean_value_encoding(m)
+    fixed = m.topology.is_boundary_vertex
+    start = perturbed(v, 0.02)
+    for jacobian in ("frozen_normal", "block_diagonal"):
+        direct = decode_mve(enc, m, fixed, v, init=start, jacobian=jacobian)
+        pcg = decode_mve(enc, m, fixed, v, init=start, jacobian=jacobian, gn_solver="pcg")
+        assert pcg.iterations.item() == direct.iterations.item()
+        assert max_rel(pcg.verts, direct.verts) < 1e-5 and max_rel(pcg.verts, v) < 1e-3
+    with pytest.raises(InputError, match="gn_solver must be one of"):
+        decode_mve(enc, m, fixed, v, gn_solver="lu")
+
+
 def test_mve_decode_of_a_batch_equals_separate_decodes():
     meshes = [bumpy_grid(8, seed=0), bumpy_grid(10, seed=3)]
     batch = Meshes([v for v, _ in meshes], [f for _, f in meshes])

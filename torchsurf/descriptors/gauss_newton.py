@@ -13,7 +13,8 @@ from __future__ import annotations
 import torch
 
 from ..errors import InputError, format_indices
-from ..linalg import Restriction, add_diagonal, factorize, gram, spmm
+from ..linalg import Restriction, SparseMatrix, add_diagonal, cg, factorize, gram, spmm
+from ..linalg.pattern import SparsityPattern
 from ..loop import Scheme, item_sum, run
 from ..ops.geometry import rowdot
 from ..structures.meshes import Meshes, check_meshes
@@ -30,6 +31,13 @@ from .mve import (
 #: Halvings of the step before a mesh's line search gives up for this iteration (step 0).
 MAX_BACKTRACKS = 30
 SHRINK = 0.5
+#: How the Gauss-Newton system is solved: a fresh CHOLMOD factorization every iteration, or
+#: conjugate gradients preconditioned by one factorization of the first iteration's
+#: block-diagonal system (a third of the non-zeros; the system changes little between
+#: iterations, so a few CG steps replace each factorization).
+GN_SOLVERS = ("direct", "pcg")
+PCG_RTOL = 1e-6
+PCG_MAXITER = 200
 
 
 class GaussNewtonScheme(Scheme):
@@ -44,14 +52,16 @@ class GaussNewtonScheme(Scheme):
     main_key = "verts"
 
     def __init__(self, enc: MeanValueEncoding, meshes: Meshes, fixed: torch.Tensor, cons: SoftConstraints,
-                 init: torch.Tensor, jacobian: str, armijo_c: float):
+                 init: torch.Tensor, jacobian: str, armijo_c: float, gn_solver: str = "direct"):
         self.enc, self.cons, self.init_verts, self.jacobian, self.c = enc, cons, init, jacobian, armijo_c
+        self.gn_solver, self.preconditioner = gn_solver, None
         self.n_items, self.vb = len(meshes), meshes.vertex_batch
         self.free = ~fixed
         self.free_ids = torch.nonzero(self.free).reshape(-1)
         free3 = self.free.repeat_interleave(3)
         self.restrict = Restriction(jacobian_pattern(enc, jacobian)[0].indices, free3, free3)
         self.penalty_diag = cons.diagonal(fixed.shape[0], init)[self.free].repeat_interleave(3)
+        self.groups3 = self.vb[self.free_ids].repeat_interleave(3)  # per-mesh CG recurrences
 
     def item_index(self):
         return {"verts": self.vb}
@@ -79,9 +89,28 @@ class GaussNewtonScheme(Scheme):
         r = mve_residual(verts, self.enc)[self.free_ids].reshape(-1)
         J, Jt = self.restrict(mve_jacobian(verts, self.enc, self.jacobian))
         g = spmm(Jt, r) + self.cons.gradient(verts)[self.free_ids].reshape(-1)
-        H = add_diagonal(gram(J, Jt), self.penalty_diag)
-        p = -factorize(H).solve(g)
+        if self.gn_solver == "direct":
+            p = -factorize(add_diagonal(gram(J, Jt), self.penalty_diag)).solve(g)
+        else:
+            if self.preconditioner is None:
+                Jb, Jbt = self.coordinate_blocks(J)
+                self.preconditioner = factorize(add_diagonal(gram(Jb, Jbt), self.penalty_diag))
+            Jm, Jtm, d = SparseMatrix.from_coo(J), SparseMatrix.from_coo(Jt), self.penalty_diag[:, None]
+            p = -cg(lambda X: Jtm.matmul(Jm.matmul(X)) + d * X, g[:, None], rtol=PCG_RTOL, maxiter=PCG_MAXITER,
+                    preconditioner=self.preconditioner.solve, raise_on_fail=False, groups=self.groups3).solution[:, 0]
         return torch.zeros_like(verts).index_copy(0, self.free_ids, p.reshape(-1, 3))
+
+    def coordinate_blocks(self, J: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The entries of ``J`` (on the restricted pattern) coupling equal coordinates, i.e. the
+        thesis' block-diagonal Jacobian, and its transpose: the preconditioner's system."""
+        if not hasattr(self, "_blocks"):
+            i, j = self.restrict.pattern.indices
+            keep = (i % 3) == (j % 3)
+            pattern = SparsityPattern(self.restrict.pattern.indices[:, keep], self.restrict.pattern.shape)
+            self._blocks = (keep, pattern, *pattern.transpose)
+        keep, pattern, t_pattern, perm = self._blocks
+        values = J.values()[keep]
+        return pattern.coo(values), t_pattern.coo(values[perm])
 
     def step(self, state, active):
         v, energy = state["verts"], state["energy"]
@@ -122,7 +151,7 @@ class GaussNewtonScheme(Scheme):
 def decode_mve(enc: MeanValueEncoding, meshes: Meshes, fixed: torch.Tensor, fixed_positions: torch.Tensor,
                constraints: SoftConstraints | None = None, init: torch.Tensor | None = None,
                jacobian: str = "frozen_normal", max_iter: int = 100, tol: float = 1e-4, armijo_c: float = 1e-4,
-               progress: bool = False) -> DecodeResult:
+               progress: bool = False, gn_solver: str = "direct") -> DecodeResult:
     """GTT-MVE: ``argmin_V 1/2 |V - F(V; w, b)|^2 + mu/2 |S V - v̄|^2`` with ``V_B`` fixed.
 
     Args:
@@ -138,6 +167,9 @@ def decode_mve(enc: MeanValueEncoding, meshes: Meshes, fixed: torch.Tensor, fixe
         max_iter, tol: stop rule (3.28) with ``eps`` in the denominators; armijo_c: the
             sufficient-decrease constant ``c`` (backtracking from 1, halving, at most 30 times).
         progress: show the loop's progress bar.
+        gn_solver: ``"direct"`` (factorize the Gauss-Newton matrix every iteration, the thesis'
+            method) or ``"pcg"`` (CG to ``1e-6`` preconditioned by one factorization of the first
+            iteration's block-diagonal system: the same steps up to that tolerance).
 
     Raises:
         InputError: bad shapes or options, or a free non-interior vertex.
@@ -152,6 +184,8 @@ def decode_mve(enc: MeanValueEncoding, meshes: Meshes, fixed: torch.Tensor, fixe
         raise InputError(f"{where}: the encoding has {enc.n_verts} vertices, the batch {v.shape[0]}")
     if jacobian not in JACOBIANS:
         raise InputError(f"{where}: jacobian must be one of {JACOBIANS}, got {jacobian!r}")
+    if gn_solver not in GN_SOLVERS:
+        raise InputError(f"{where}: gn_solver must be one of {GN_SOLVERS}, got {gn_solver!r}")
     if not 0 < armijo_c < 1:
         raise InputError(f"{where}: armijo_c must be in (0, 1), got {armijo_c!r}")
     fixed, fixed_positions, cons = check_dirichlet(meshes, fixed, fixed_positions, constraints, where)
@@ -166,7 +200,7 @@ def decode_mve(enc: MeanValueEncoding, meshes: Meshes, fixed: torch.Tensor, fixe
         raise InputError(f"{where}: init must have shape {tuple(v.shape)}, got "
                          f"{tuple(init.shape) if isinstance(init, torch.Tensor) else type(init).__name__}")
     init = torch.where(fixed[:, None], fixed_positions, init.detach().to(v))
-    scheme = GaussNewtonScheme(enc, meshes, fixed, cons, init, jacobian, armijo_c)
+    scheme = GaussNewtonScheme(enc, meshes, fixed, cons, init, jacobian, armijo_c, gn_solver)
     result = run(scheme, max_iter=max_iter, tol=tol, progress=progress)
     verts = result.state["verts"]
     fid, pen = scheme.terms(verts)

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..config import read_yaml_mapping, typed_fields
+from ..descriptors.gauss_newton import GN_SOLVERS
+from ..descriptors.mve import JACOBIANS
 from ..errors import InputError
 from .boundary import REFINE_RULES
 from .param import PARAM_WEIGHTS
@@ -26,12 +28,11 @@ MODEL_DEFAULTS = {"lap": {"lam": 10.0}, "ncc": {"lam": 10.0, "tol": 1e-4, "max_i
 CONVENTIONS = ("thesis", "mu")
 LAP_WEIGHTS = ("cotan", "uniform", "mean_value", "scale_umbrella", "kernel")
 BOUNDARY_ROWS = ("drop", "keep")
-JACOBIANS = ("frozen_normal", "exact", "block_diagonal")
 INITS = ("texture", "ncc")
 _OPTIONAL = {"lam": float, "tol": float, "max_iter": int, "start_point": list}
 _CHOICES = {"model": MODELS, "penalty_convention": CONVENTIONS, "refine": REFINE_RULES,
             "param_weights": PARAM_WEIGHTS, "lap_weights": LAP_WEIGHTS, "boundary_rows": BOUNDARY_ROWS,
-            "jacobian": JACOBIANS, "init": INITS}
+            "jacobian": JACOBIANS, "init": INITS, "gn_solver": GN_SOLVERS}
 
 
 @dataclass(frozen=True)
@@ -55,6 +56,8 @@ class TransferParams:
         tol, max_iter: stop rule (3.28) of NCC / MVE (``None``: model default).
         jacobian: MVE Gauss-Newton Jacobian: ``"frozen_normal"``, ``"exact"``, ``"block_diagonal"``.
         armijo_c: MVE sufficient-decrease constant.
+        gn_solver: MVE Gauss-Newton systems: ``"direct"`` (a factorization per iteration) or
+            ``"pcg"`` (CG preconditioned by the first factorization).
         init: MVE start ``V^(0)``: ``"texture"`` (the scaled texture, boundary on ``b_P``) or
             ``"ncc"`` (the GTT-NCC solution).
         amplitude: height of a white pixel, in pixel spacings, for image / ``.npy`` textures read
@@ -76,6 +79,7 @@ class TransferParams:
     max_iter: int | None = None
     jacobian: str = "frozen_normal"
     armijo_c: float = 1e-4
+    gn_solver: str = "direct"
     init: str = "texture"
     amplitude: float = 1.0
 

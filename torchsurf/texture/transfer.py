@@ -114,7 +114,7 @@ def _decode(setup: TransferSetup, params: TransferParams, progress: bool, timing
                           tol=ncc.tol_value, progress=progress).verts
     return decode_mve(enc, mesh_s, fixed, fixed_pos, soft, init=init, jacobian=params.jacobian,
                       max_iter=params.max_iter_value, tol=params.tol_value, armijo_c=params.armijo_c,
-                      progress=progress)
+                      progress=progress, gn_solver=params.gn_solver)
 
 
 def run_transfer(base: Meshes, region, texture, params: TransferParams, progress: bool = False) -> TransferResult:
