@@ -325,8 +325,8 @@ def test_pcg_gauss_newton_takes_the_direct_solver_steps():
     fixed = m.topology.is_boundary_vertex
     start = perturbed(v, 0.02)
     for jacobian in ("frozen_normal", "block_diagonal"):
-        direct = decode_mve(enc, m, fixed, v, init=start, jacobian=jacobian)
-        pcg = decode_mve(enc, m, fixed, v, init=start, jacobian=jacobian, gn_solver="pcg")
+        direct = decode_mve(enc, m, fixed, v, init=start, jacobian=jacobian, gn_solver="direct")
+        pcg = decode_mve(enc, m, fixed, v, init=start, jacobian=jacobian)
         assert pcg.iterations.item() == direct.iterations.item()
         assert max_rel(pcg.verts, direct.verts) < 1e-5 and max_rel(pcg.verts, v) < 1e-3
     with pytest.raises(InputError, match="gn_solver must be one of"):
