@@ -53,11 +53,12 @@ def main() -> None:
         gt = Meshes.load(pair / "Original.obj").verts_packed()
         preset = "denoise-impulsive" if "Impulsive" in pair.name else "denoise-gaussian"
         runs = {"noisy input": (noisy.verts_packed(), None)}
-        for name, fn in ((f"torchsurf ADMM ({preset[8:]})", lambda: denoise(noisy, preset).meshes.verts_packed()),
-                         ("torchsurf BNF (Zheng 11)", lambda: bilateral_normal_filtering(noisy)),
-                         ("torchsurf Taubin", lambda: taubin_smoothing(noisy))):
+        methods = ((f"torchsurf ADMM ({preset[8:]})", lambda m, p=preset: denoise(m, p).meshes.verts_packed()),
+                   ("torchsurf BNF (Zheng 11)", bilateral_normal_filtering),
+                   ("torchsurf Taubin", taubin_smoothing))
+        for name, fn in methods:
             t0 = time.perf_counter()
-            v = fn()
+            v = fn(noisy)
             runs[name] = (v, time.perf_counter() - t0)
         for name, (v, seconds) in runs.items():
             row = (100 * float(msae(v, gt, noisy)[0]), float(mean_normal_angle(v, gt, noisy)[0]),

@@ -7,6 +7,7 @@ from conftest import run_cli
 from torchsurf.demo import DEFAULT_CONFIG, OUTPUTS, load_config, run_demo
 from torchsurf.errors import InputError
 
+
 def test_demo_end_to_end(tmp_path):
     out = tmp_path / "demo"
     report = run_demo(out, quiet=True)
