@@ -102,13 +102,12 @@ class GaussNewtonScheme(Scheme):
 
     def coordinate_blocks(self, J: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The entries of ``J`` (on the restricted pattern) coupling equal coordinates, i.e. the
-        thesis' block-diagonal Jacobian, and its transpose: the preconditioner's system."""
-        if not hasattr(self, "_blocks"):
-            i, j = self.restrict.pattern.indices
-            keep = (i % 3) == (j % 3)
-            pattern = SparsityPattern(self.restrict.pattern.indices[:, keep], self.restrict.pattern.shape)
-            self._blocks = (keep, pattern, *pattern.transpose)
-        keep, pattern, t_pattern, perm = self._blocks
+        thesis' block-diagonal Jacobian, and its transpose: the preconditioner's system (built
+        once per decode)."""
+        i, j = self.restrict.pattern.indices
+        keep = (i % 3) == (j % 3)
+        pattern = SparsityPattern(self.restrict.pattern.indices[:, keep], self.restrict.pattern.shape)
+        t_pattern, perm = pattern.transpose
         values = J.values()[keep]
         return pattern.coo(values), t_pattern.coo(values[perm])
 
