@@ -23,6 +23,6 @@ mve:
   tol: 1.0e-4
   max_iter: 100
   jacobian: frozen_normal   # thesis (3.23); exact or block_diagonal
-  gn_solver: pcg            # CG preconditioned by one block-diagonal factorization; direct: thesis
+  gn_solver: pcg            # CG preconditioned by one mean-value factorization; direct: thesis
   armijo_c: 1.0e-4
   init: texture             # V^(0) = V_S (boundary on b_P); or ncc

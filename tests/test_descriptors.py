@@ -317,8 +317,8 @@ def test_gauss_newton_from_a_perturbed_start_returns_the_texture():
 
 
 def test_pcg_gauss_newton_takes_the_direct_solver_steps():
-    """gn_solver='pcg' (CG preconditioned by one block-diagonal factorization) converges to
-    the direct solver's iterates: same iteration count, same vertices to the CG tolerance."""
+    """gn_solver='pcg' (CG preconditioned by one factorization of the mean-value part) takes
+    the direct solver's steps: same iteration count, same vertices to the CG tolerance."""
     v, f = bumpy_grid()
     m = Meshes(v, f)
     enc = mean_value_encoding(m)

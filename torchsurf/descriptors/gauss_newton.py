@@ -14,7 +14,6 @@ import torch
 
 from ..errors import InputError, format_indices
 from ..linalg import Restriction, SparseMatrix, add_diagonal, cg, factorize, gram, spmm
-from ..linalg.pattern import SparsityPattern
 from ..loop import Scheme, item_sum, run
 from ..ops.geometry import rowdot
 from ..structures.meshes import Meshes, check_meshes
@@ -32,9 +31,9 @@ from .mve import (
 MAX_BACKTRACKS = 30
 SHRINK = 0.5
 #: How the Gauss-Newton system is solved: a fresh CHOLMOD factorization every iteration, or
-#: conjugate gradients preconditioned by one factorization of the first iteration's
-#: block-diagonal system (a third of the non-zeros; the system changes little between
-#: iterations, so a few CG steps replace each factorization).
+#: conjugate gradients preconditioned by one factorization of the mean-value part of the
+#: system (``(I - W)^T (I - W) + mu S^T S``, the Jacobian without its normal terms, one
+#: coordinate's size): a few CG steps then replace each factorization.
 GN_SOLVERS = ("direct", "pcg")
 PCG_RTOL = 1e-6
 PCG_MAXITER = 200
@@ -93,23 +92,25 @@ class GaussNewtonScheme(Scheme):
             p = -factorize(add_diagonal(gram(J, Jt), self.penalty_diag)).solve(g)
         else:
             if self.preconditioner is None:
-                Jb, Jbt = self.coordinate_blocks(J)
-                self.preconditioner = factorize(add_diagonal(gram(Jb, Jbt), self.penalty_diag))
+                self.preconditioner = self.ring_preconditioner()
             Jm, Jtm, d = SparseMatrix.from_coo(J), SparseMatrix.from_coo(Jt), self.penalty_diag[:, None]
             p = -cg(lambda X: Jtm.matmul(Jm.matmul(X)) + d * X, g[:, None], rtol=PCG_RTOL, maxiter=PCG_MAXITER,
-                    preconditioner=self.preconditioner.solve, raise_on_fail=False, groups=self.groups3).solution[:, 0]
+                    preconditioner=self.preconditioner, raise_on_fail=False, groups=self.groups3).solution[:, 0]
         return torch.zeros_like(verts).index_copy(0, self.free_ids, p.reshape(-1, 3))
 
-    def coordinate_blocks(self, J: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The entries of ``J`` (on the restricted pattern) coupling equal coordinates, i.e. the
-        thesis' block-diagonal Jacobian, and its transpose: the preconditioner's system (built
-        once per decode)."""
-        i, j = self.restrict.pattern.indices
-        keep = (i % 3) == (j % 3)
-        pattern = SparsityPattern(self.restrict.pattern.indices[:, keep], self.restrict.pattern.shape)
-        t_pattern, perm = pattern.transpose
-        values = J.values()[keep]
-        return pattern.coo(values), t_pattern.coo(values[perm])
+    def ring_preconditioner(self):
+        """Factorization of ``A_FF^T A_FF + mu S^T S`` with ``A = I - W`` the mean-value part of
+        the residual (the Jacobian without its normal terms, the same for x, y and z): one
+        system of the free-vertex count, applied to the three coordinates (built once per decode)."""
+        r, n = self.enc.rings, self.free.shape[0]
+        ids = self.free_ids
+        rows = torch.cat([r.center[:, None].expand_as(r.neighbor)[r.mask], ids])
+        cols = torch.cat([r.neighbor[r.mask], ids])
+        values = torch.cat([-self.enc.weights[r.mask], torch.ones_like(ids, dtype=self.enc.weights.dtype)])
+        A = torch.sparse_coo_tensor(torch.stack([rows, cols]), values, (n, n)).coalesce()
+        A_FF, A_FFt = Restriction(A.indices(), self.free, self.free)(A)
+        factor = factorize(add_diagonal(gram(A_FF, A_FFt), self.penalty_diag[::3]))
+        return lambda R: factor.solve(R.reshape(-1, 3)).reshape(R.shape)
 
     def step(self, state, active):
         v, energy = state["verts"], state["energy"]
@@ -167,8 +168,9 @@ def decode_mve(enc: MeanValueEncoding, meshes: Meshes, fixed: torch.Tensor, fixe
             sufficient-decrease constant ``c`` (backtracking from 1, halving, at most 30 times).
         progress: show the loop's progress bar.
         gn_solver: ``"pcg"`` (default: CG to ``1e-6`` preconditioned by one factorization of the
-            first iteration's block-diagonal system; the thesis' steps up to that tolerance, about
-            5x faster on 65k unknowns) or ``"direct"`` (factorize every iteration, as the thesis).
+            mean-value part ``(I - W)^T (I - W) + mu S^T S``; the thesis' steps up to that
+            tolerance, about 8x faster on 65k unknowns) or ``"direct"`` (factorize every
+            iteration, as the thesis).
 
     Raises:
         InputError: bad shapes or options, or a free non-interior vertex.

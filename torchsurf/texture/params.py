@@ -56,8 +56,8 @@ class TransferParams:
         tol, max_iter: stop rule (3.28) of NCC / MVE (``None``: model default).
         jacobian: MVE Gauss-Newton Jacobian: ``"frozen_normal"``, ``"exact"``, ``"block_diagonal"``.
         armijo_c: MVE sufficient-decrease constant.
-        gn_solver: MVE Gauss-Newton systems: ``"pcg"`` (CG preconditioned by one block-diagonal
-            factorization) or ``"direct"`` (a factorization per iteration, as the thesis).
+        gn_solver: MVE Gauss-Newton systems: ``"pcg"`` (CG preconditioned by one factorization of
+            the mean-value part) or ``"direct"`` (a factorization per iteration, as the thesis).
         init: MVE start ``V^(0)``: ``"texture"`` (the scaled texture, boundary on ``b_P``) or
             ``"ncc"`` (the GTT-NCC solution).
         amplitude: height of a white pixel, in pixel spacings, for image / ``.npy`` textures read
