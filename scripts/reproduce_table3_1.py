@@ -47,16 +47,18 @@ THESIS = {
 
 def bases(quick: bool) -> dict:
     """{name: (M_I, vertex mask of P, corner of P or None)}: (t, s) squares of side pi/2 on the
-    cylinder and sphere (grid lines every pi/64), a cap of half-angle ~41 degrees on the
-    free-form surface."""
-    n = 64 if quick else 128
+    cylinder and sphere (grid lines every pi/128), a cap of half-angle ~41 degrees on the
+    free-form surface. P is resolved about like the 150 x 150 texture (~4-5k vertices), so
+    that r % of P's vertices are as many constraints as the texture can use: with a 4x coarser
+    P the low-r errors are 4-7x larger (the thesis does not give its base resolutions)."""
+    n = 64 if quick else 256
     square = ((-math.pi / 4, math.pi / 4), (-math.pi / 4, math.pi / 4))
     corner = torch.tensor(-math.pi / 4, dtype=torch.float64)
     out = {}
     for kind, n_s in (("cylinder", n // 2 + 1), ("sphere", n // 2 - 1)):
         surface = parametric_surface(kind, n, n_s)
         out[kind] = (surface.mesh, surface.patch_mask(*square), surface_point(kind, corner, corner).tolist())
-    ff = free_form(3 if quick else 4)
+    ff = free_form(3 if quick else 6)
     out["free-form"] = (ff, cap_mask(ff, (1.0, 0.3, 0.4), 0.75), None)
     return out
 
