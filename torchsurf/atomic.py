@@ -29,6 +29,15 @@ def check_output_path(path: str | os.PathLike, overwrite: bool = False,
     return out
 
 
+def check_output_paths(paths: Iterable[str | os.PathLike], overwrite: bool = False,
+                       inputs: Iterable[str | os.PathLike] = ()) -> list[Path]:
+    """:func:`check_output_path` for several outputs of one run, which must also differ."""
+    paths, inputs = list(paths), list(inputs)
+    if len({Path(p).expanduser().resolve() for p in paths}) != len(paths):
+        raise InputError(f"output paths must differ, got {[str(p) for p in paths]}")
+    return [check_output_path(p, overwrite, inputs) for p in paths]
+
+
 @contextmanager
 def atomic_path(path: str | os.PathLike, overwrite: bool = False,
                 inputs: Iterable[str | os.PathLike] = ()) -> Iterator[Path]:

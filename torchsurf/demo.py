@@ -13,8 +13,7 @@ import torch
 from .atomic import atomic_path, check_output_path
 from .config import read_yaml_mapping
 from .errors import InputError
-from .ops import mean_curvature
-from .plot import plot_convergence, render_meshes
+from .plot import plot_convergence, render_mean_curvature
 from .restoration import (
     add_noise,
     bilateral_normal_filtering,
@@ -104,11 +103,8 @@ def run_demo(out: str | Path = "out", config: str | Path | None = None, overwrit
     }
 
     out.mkdir(parents=True, exist_ok=True)
-    curv = [mean_curvature(m) for m in (noisy, result.meshes)]
-    limit = float(torch.quantile(curv[1].abs(), 0.99)) or 1.0
-    render_meshes([(noisy.verts_packed(), f, curv[0]), (denoised, f, curv[1])], out / "before_after.png",
-                  titles=[f"noisy (gamma {cfg['noise']['gamma']})", "denoised"], cmap="coolwarm", vmin=-limit,
-                  vmax=limit, colorbar_label="mean curvature", overwrite=overwrite)
+    render_mean_curvature([noisy, result.meshes], out / "before_after.png",
+                          [f"noisy (gamma {cfg['noise']['gamma']})", "denoised"], overwrite=overwrite)
     plot_convergence(result.run, out / "convergence.png", energy_log=True, overwrite=overwrite,
                      title="ADMM restoration: energy (2.4) and relative change")
     noisy.save(out / "noisy.obj", overwrite=overwrite)

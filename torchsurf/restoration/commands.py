@@ -10,33 +10,19 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
-from ..atomic import atomic_path, check_output_path
+from ..atomic import atomic_path, check_output_paths
 from ..errors import InputError
+from ..plot import render_mean_curvature
+from ..structures.io import read_index_mask
 from ..structures.meshes import Meshes
 from .params import load_params, parse_assignment
 
 
 def _outputs(args) -> list[Path]:
     inputs = [args.mesh] + ([args.patch] if args.command == "complete" else [])
-    outs = [args.out] + [p for p in (args.report, args.render) if p]
-    if len({Path(p).expanduser().resolve() for p in outs}) != len(outs):
-        raise InputError("the output, --report and --render paths must differ")
-    return [check_output_path(p, args.overwrite, inputs) for p in outs]
-
-
-def _region(path: str, n_faces: int) -> torch.Tensor:
-    try:
-        ids = np.loadtxt(path, dtype=np.int64, ndmin=1)
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{path}: cannot read face indices ({exc})") from None
-    if ids.size == 0 or ids.min() < 0 or ids.max() >= n_faces:
-        raise InputError(f"{path}: face indices must lie in [0, {n_faces})")
-    mask = torch.zeros(n_faces, dtype=torch.bool)
-    mask[torch.as_tensor(ids)] = True
-    return mask
+    return check_output_paths([args.out] + [p for p in (args.report, args.render) if p], args.overwrite, inputs)
 
 
 def _restore(args, mesh: Meshes, params):
@@ -52,7 +38,8 @@ def _restore(args, mesh: Meshes, params):
         info = {"filled_loops": len(out.filling.loops), "patch_vertices": int(out.filling.patch_vertices.sum())}
         return out.filling.meshes, out.result, info
     patch = Meshes.load(args.patch)
-    region = None if args.region is None else _region(args.region, mesh.faces_packed().shape[0])
+    region = None if args.region is None else torch.as_tensor(
+        read_index_mask(args.region, mesh.faces_packed().shape[0], "face"))
     out = complete(mesh, patch, params, region_faces=region, loop=args.loop, strip=args.strip,
                    strip_rings=args.strip_rings, **kw)
     info = {"template_vertices": int(out.merge.template_vertices.sum()), "strip_vertices": int(out.merge.strip_vertices.sum())}
@@ -82,20 +69,8 @@ def run_command(args) -> None:
         with atomic_path(args.report, overwrite=args.overwrite) as tmp:
             tmp.write_text(json.dumps(report, indent=2))
     if args.render:
-        _render(before, result.meshes, args.render, args.overwrite)
+        render_mean_curvature([before, result.meshes], args.render, ["before", "after"], overwrite=args.overwrite)
     if not args.quiet:
         m = report["meshes"][0]
         print(f"{args.command}: {m['iterations']} iterations ({report['stop_reason']}), {seconds:.1f} s, "
               f"energy {m['energy_initial']:.4g} -> {m['energy'][-1]:.4g}; wrote {args.out}")
-
-
-def _render(before: Meshes, after: Meshes, path: str, overwrite: bool) -> None:
-    from ..ops import mean_curvature
-    from ..plot import render_meshes
-
-    h0, h1 = mean_curvature(before), mean_curvature(after)
-    finite = h1[torch.isfinite(h1)].abs()
-    limit = float(torch.quantile(finite, 0.99)) if finite.numel() else 1.0
-    render_meshes([(before.verts_packed(), before.faces_packed(), h0), (after.verts_packed(), after.faces_packed(), h1)],
-                  path, titles=["before", "after"], cmap="coolwarm", vmin=-limit, vmax=limit or None,
-                  colorbar_label="mean curvature", overwrite=overwrite)

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_path
-from ..errors import MeshError, MeshFileError
+from ..errors import InputError, MeshError, MeshFileError
 
 FORMATS = (".obj", ".ply", ".stl", ".off")
 
@@ -120,3 +120,30 @@ def write_mesh(path: str | os.PathLike, verts: np.ndarray, faces: np.ndarray, ov
 
             trimesh.Trimesh(verts, faces, process=False).export(str(tmp))
     return p.resolve()
+
+
+def read_index_mask(path: str | os.PathLike, n: int, what: str = "vertex", owner: str = "mesh") -> np.ndarray:
+    """(n,) bool mask from a file of 0-based ``what`` indices (of the ``owner`` mesh, named in
+    errors): text (whitespace separated) or ``.npy`` (an index array, or a bool mask of length ``n``).
+
+    Raises:
+        InputError: unreadable file, wrong dtype or shape, no index, or one outside ``[0, n)``.
+    """
+    p = Path(path)
+    try:
+        ids = np.load(p, allow_pickle=False) if p.suffix.lower() == ".npy" else np.loadtxt(p, dtype=np.int64, ndmin=1)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{p}: cannot read {what} indices ({exc})") from None
+    if ids.dtype == bool:
+        if ids.shape != (n,):
+            raise InputError(f"{p}: a bool {what} mask must have one entry per {owner} {what} ({n}), "
+                             f"got shape {ids.shape}")
+        return ids
+    if ids.dtype.kind not in "iu" or ids.ndim != 1:
+        raise InputError(f"{p}: expected 0-based {what} indices (integers) or a bool mask, got "
+                         f"{ids.dtype} of shape {ids.shape}")
+    if ids.size == 0 or ids.min() < 0 or ids.max() >= n:
+        raise InputError(f"{p}: {what} indices must lie in [0, {n}) (0-based)")
+    mask = np.zeros(n, dtype=bool)
+    mask[ids.astype(np.int64)] = True
+    return mask

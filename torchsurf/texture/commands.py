@@ -19,12 +19,11 @@ import json
 import math
 from pathlib import Path
 
-import numpy as np
 import torch
 
-from ..atomic import atomic_path, check_output_path
-from ..errors import InputError
+from ..atomic import atomic_path, check_output_paths
 from ..restoration.params import parse_assignment
+from ..structures.io import read_index_mask
 from ..structures.meshes import Meshes
 from .params import load_transfer_params
 from .textures import load_texture
@@ -33,32 +32,12 @@ from .transfer import TransferResult, run_transfer
 
 def _outputs(args) -> list[Path]:
     inputs = [args.base, args.region, args.texture] + ([args.config] if args.config else [])
-    outs = [args.out] + [p for p in (args.report, args.render) if p]
-    if len({Path(p).expanduser().resolve() for p in outs}) != len(outs):
-        raise InputError("the output, --report and --render paths must differ")
-    return [check_output_path(p, args.overwrite, inputs) for p in outs]
+    return check_output_paths([args.out] + [p for p in (args.report, args.render) if p], args.overwrite, inputs)
 
 
 def read_region(path: str | Path, n_verts: int) -> torch.Tensor:
     """(V,) bool vertex mask from a text file of vertex indices or a ``.npy`` mask / index array."""
-    p = Path(path)
-    try:
-        ids = np.load(p, allow_pickle=False) if p.suffix.lower() == ".npy" else np.loadtxt(p, dtype=np.int64, ndmin=1)
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{p}: cannot read the region ({exc})") from None
-    if ids.dtype == bool:
-        if ids.shape != (n_verts,):
-            raise InputError(f"{p}: a bool region mask must have one entry per base vertex ({n_verts}), "
-                             f"got shape {ids.shape}")
-        return torch.as_tensor(ids)
-    if ids.dtype.kind not in "iu" or ids.ndim != 1:
-        raise InputError(f"{p}: the region must be 0-based vertex indices (integers) or a bool mask, got "
-                         f"{ids.dtype} of shape {ids.shape}")
-    if ids.size == 0 or ids.min() < 0 or ids.max() >= n_verts:
-        raise InputError(f"{p}: region vertex indices must lie in [0, {n_verts}) (0-based)")
-    mask = torch.zeros(n_verts, dtype=torch.bool)
-    mask[torch.as_tensor(ids.astype(np.int64))] = True
-    return mask
+    return torch.as_tensor(read_index_mask(path, n_verts, "vertex", "base"))
 
 
 def run_command(args) -> None:
@@ -95,17 +74,11 @@ def run_command(args) -> None:
 
 def render(base: Meshes, result: TransferResult, path: str | Path, overwrite: bool) -> None:
     """Base and result side by side, coloured by mean curvature, seen from the patch's normal."""
-    from ..ops import mean_curvature, vertex_normals
-    from ..plot import render_meshes
+    from ..ops import vertex_normals
+    from ..plot import render_mean_curvature
 
-    v = base.verts_packed()
-    n = vertex_normals(v, base.faces_packed())[result.setup.region.vertices].sum(0)
+    n = vertex_normals(base.verts_packed(), base.faces_packed())[result.setup.region.vertices].sum(0)
     n = n / n.norm().clamp(min=1e-300)
     view = (math.degrees(math.asin(float(n[2].clamp(-1, 1)))), math.degrees(math.atan2(float(n[1]), float(n[0]))))
-    h0, h1 = mean_curvature(base), mean_curvature(result.mesh)
-    finite = h1[torch.isfinite(h1)].abs()
-    limit = float(torch.quantile(finite, 0.99)) if finite.numel() else 1.0
-    out = result.mesh
-    render_meshes([(v, base.faces_packed(), h0), (out.verts_packed(), out.faces_packed(), h1)], path,
-                  titles=["base", f"GTT-{result.params.model.upper()}"], cmap="coolwarm", vmin=-limit,
-                  vmax=limit or None, view=view, colorbar_label="mean curvature", overwrite=overwrite)
+    render_mean_curvature([base, result.mesh], path, ["base", f"GTT-{result.params.model.upper()}"], view=view,
+                          overwrite=overwrite)
