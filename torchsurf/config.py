@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
-from dataclasses import fields
+from dataclasses import asdict, fields
 from pathlib import Path
 
 from .errors import InputError
@@ -31,6 +31,25 @@ def read_yaml_mapping(path: str | os.PathLike, what: str) -> dict:
     if not isinstance(data, Mapping):
         raise InputError(f"{p}: {what} must be a mapping, got {type(data).__name__}")
     return dict(data)
+
+
+def parameter_source(source, cls, what: str, presets: Mapping | None = None) -> tuple[dict, str]:
+    """``(values, where)`` of a parameter source: an instance of the dataclass ``cls``, a name in
+    ``presets``, a mapping, or a YAML file path; ``where`` names it in later errors.
+
+    Raises:
+        InputError: a path that is no file (nor a preset name).
+    """
+    if isinstance(source, cls):
+        return asdict(source), "params"
+    if presets is not None and isinstance(source, str) and source in presets:
+        return dict(presets[source]), f"preset {source!r}"
+    if isinstance(source, Mapping):
+        return dict(source), "params"
+    if not Path(source).is_file():
+        hint = f" (or preset; presets: {sorted(presets)})" if presets is not None else ""
+        raise InputError(f"{source}: no such {what} parameter file{hint}")
+    return read_yaml_mapping(source, f"{what} parameters"), str(source)
 
 
 def typed_fields(cls, values, where: str, what: str, kinds: Mapping | None = None, nullable=()) -> dict:

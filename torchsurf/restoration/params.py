@@ -11,9 +11,8 @@ import dataclasses
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
-from pathlib import Path
 
-from ..config import read_yaml_mapping, typed_fields
+from ..config import parameter_source, typed_fields
 from ..errors import InputError
 
 N_SOLVERS = ("cg", "direct")
@@ -126,15 +125,6 @@ def load_params(source: str | os.PathLike | Mapping | RestorationParams | None =
 
     ``None`` gives the ``"denoise-gaussian"`` preset.
     """
-    if isinstance(source, RestorationParams):
-        base, where = dataclasses.asdict(source), "params"
-    elif source is None or (isinstance(source, str) and source in PRESETS):
-        name = source or "denoise-gaussian"
-        base, where = PRESETS[name], f"preset {name!r}"
-    elif isinstance(source, Mapping):
-        base, where = dict(source), "params"
-    else:
-        if not Path(source).is_file():
-            raise InputError(f"{source}: no such parameter file (or preset; presets: {sorted(PRESETS)})")
-        base, where = read_yaml_mapping(source, "restoration parameters"), str(source)
+    base, where = parameter_source("denoise-gaussian" if source is None else source, RestorationParams,
+                                   "restoration", PRESETS)
     return from_mapping({**base, **(overrides or {})}, where)

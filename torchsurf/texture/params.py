@@ -12,9 +12,8 @@ import dataclasses
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
-from pathlib import Path
 
-from ..config import read_yaml_mapping, typed_fields
+from ..config import parameter_source, typed_fields
 from ..descriptors.gauss_newton import GN_SOLVERS
 from ..descriptors.mve import JACOBIANS
 from ..errors import InputError
@@ -140,16 +139,7 @@ def load_transfer_params(source: str | os.PathLike | Mapping | TransferParams | 
     """Parameters from a YAML file, a mapping or a params object (``None``: the defaults), then
     ``overrides``. A mapping may hold sections ``lap:``, ``ncc:``, ``mve:`` whose values apply
     only when that model is selected (after the top-level values, before ``overrides``)."""
-    if isinstance(source, TransferParams):
-        base, where = dataclasses.asdict(source), "params"
-    elif source is None:
-        base, where = {}, "defaults"
-    elif isinstance(source, Mapping):
-        base, where = dict(source), "params"
-    else:
-        if not Path(source).is_file():
-            raise InputError(f"{source}: no such transfer parameter file")
-        base, where = read_yaml_mapping(source, "transfer parameters"), str(source)
+    base, where = ({}, "defaults") if source is None else parameter_source(source, TransferParams, "transfer")
     overrides, base = dict(overrides or {}), dict(base)
     sections = {m: base.pop(m, None) or {} for m in MODELS}
     model = overrides.get("model", base.get("model", TransferParams.model))
