@@ -1,7 +1,8 @@
-"""``torchsurf`` command line: mesh info, the demo, restoration and texture transfer.
+"""``torchsurf`` command line: mesh info, the demo, restoration, texture transfer, folder runs.
 
 Commands: ``info`` (mesh report), ``demo`` (the built-in default job), the restoration commands
-``denoise``, ``fill-holes`` and ``complete``, and ``transfer`` (geometric texture transfer).
+``denoise``, ``fill-holes`` and ``complete``, ``transfer`` (geometric texture transfer) and
+``batch`` (a task over a folder, optionally under torchrun).
 Bad input exits with status 2 and a single line on stderr, never a traceback.
 """
 
@@ -60,6 +61,12 @@ def _transfer(args) -> int:
 
     run_command(args)
     return 0
+
+
+def _batch(args) -> int:
+    from .batch.commands import run_command
+
+    return run_command(args)
 
 
 def _add_restoration(sub, name: str, help_text: str, preset: str, inputs: tuple[str, ...]):
@@ -123,7 +130,25 @@ def build_parser() -> argparse.ArgumentParser:
     gtt.add_argument("--overwrite", action="store_true", help="replace existing outputs (never an input)")
     gtt.add_argument("--quiet", action="store_true", help="no progress bar")
     gtt.set_defaults(func=_transfer)
+    _add_batch(sub)
     return parser
+
+
+def _add_batch(sub) -> None:
+    from .batch.tasks import TASKS
+
+    p = sub.add_parser("batch", help="run a task over every file of a folder (batched, resumable; "
+                       "under torchrun split across ranks)")
+    p.add_argument("task", choices=sorted(TASKS), help="the single-item command to run on each file")
+    p.add_argument("in_dir", help="folder of inputs")
+    p.add_argument("out_dir", help="folder of outputs (one per input, same name) and report.jsonl")
+    p.add_argument("--config", help="preset name or YAML file (default: the task's preset)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                   help="override one parameter (repeatable)")
+    p.add_argument("--max-batch", type=int, default=16, help="items per call at most (default 16)")
+    p.add_argument("--device", default="cpu", help="cpu or cuda (under torchrun: each rank's LOCAL_RANK GPU)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    p.set_defaults(func=_batch)
 
 
 def main(argv: list[str] | None = None) -> int:

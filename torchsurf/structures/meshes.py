@@ -103,7 +103,8 @@ class Meshes:
         except MeshError as exc:
             b = exc.mesh_index if exc.mesh_index is not None else 0
             message = exc.args[0].removeprefix(f"mesh {exc.mesh_index}: ")  # the path names the mesh
-            raise MeshError(exc.problem, f"{ps[b]}: {message}", exc.indices, exc.mesh_index) from None
+            raise MeshError(exc.problem, f"{ps[b]}: {message}", exc.indices,
+                            exc.mesh_index if len(ps) > 1 else None) from None
 
     def save(self, paths: str | os.PathLike | Sequence[str | os.PathLike], overwrite: bool = False,
              inputs: tuple = ()) -> None:

@@ -1,0 +1,14 @@
+"""Dataset-scale runs: one task over every item of a folder, batched, resumable, on one process
+or split across the ranks of ``torchrun`` (torch.distributed).
+
+- :mod:`.tasks`: the task registry (each entry wraps the single-item command's code path);
+- :mod:`.plan`: finding items, skipping finished ones, grouping items of similar size;
+- :mod:`.distributed`: the process group, the plan's broadcast and the reports' gather;
+- :mod:`.runner`: :func:`run_folder`, which ties them together and writes ``report.jsonl``.
+"""
+
+from .plan import Item, Plan, group_items, make_plan
+from .runner import FolderRun, run_folder
+from .tasks import TASKS, Task
+
+__all__ = ["FolderRun", "Item", "Plan", "TASKS", "Task", "group_items", "make_plan", "run_folder"]
