@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 import torch
-
 from conftest import run_cli
+
 from torchsurf.batch import Item, group_items, run_folder
 from torchsurf.batch.distributed import World
 from torchsurf.batch.plan import SIZE_RATIO, assign_ranks
@@ -86,7 +86,7 @@ def test_torchrun_two_ranks_match_one_process(tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     torchrun = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2"]
     p = subprocess.run([*torchrun, "-m", "torchsurf", "batch", "denoise", src, tmp_path / "two", *FAST, "--quiet"],
-                       capture_output=True, text=True, timeout=300, env=env)
+                       check=False, capture_output=True, text=True, timeout=300, env=env)
     assert p.returncode == 0, p.stderr[-2000:]
     report = read_report(tmp_path / "two")
     assert sorted(report) == [f"m{i:02d}.obj" for i in range(6)]

@@ -11,4 +11,4 @@ from .plan import Item, Plan, group_items, make_plan
 from .runner import FolderRun, run_folder
 from .tasks import TASKS, Task
 
-__all__ = ["FolderRun", "Item", "Plan", "TASKS", "Task", "group_items", "make_plan", "run_folder"]
+__all__ = ["TASKS", "FolderRun", "Item", "Plan", "Task", "group_items", "make_plan", "run_folder"]
