@@ -5,6 +5,16 @@ t-step (firm thresholding on sharp edges, linear shrink elsewhere), N-step (one 
 ``(DᵀD + beta2/beta1 I) N = ...`` with three right-hand sides, then renormalisation), V-step
 (gradient descent with per-mesh Armijo backtracking on ``J_V``, gradient by autograd), then the
 multiplier updates. ``D``'s edge lengths are those of ``V^k`` and are frozen in the V-step.
+
+Differentiable mode (``differentiable=True``, run with ``torchsurf.loop.run(..., grad=True)``):
+the iterations keep the autograd graph, so their output can be back-propagated to the input
+vertices and to a tensor ``lam``. The gradient is the exact derivative of the unrolled iteration
+map where that map is smooth: the N-step's direct solve is differentiated by its adjoint solve
+(:func:`torchsurf.linalg.solve`), the V-step's inner gradient is itself differentiable
+(``torch.func.grad``, so second derivatives of ``J_V`` enter), and ``D``'s edge lengths carry
+their dependence on ``V^k``. The discrete choices are locally constant and get no gradient: the
+sharp-edge mask ``M_E``, the branch of the firm threshold, and the Armijo step sizes (chosen on
+detached values). The map is therefore piecewise smooth, with kinks where one of them switches.
 """
 
 from __future__ import annotations
@@ -63,19 +73,31 @@ class RestorationScheme(Scheme):
     ``rho1`` (E_int, 3), ``rho2`` (F, 3), ``sharp`` (E_int,) bool ``M_E``, ``step`` (B,) last
     accepted gradient step, ``count`` (B,) iterations done, and the logged per-mesh primal
     residuals ``res_t`` = ``|t - DN|`` and ``res_n`` = ``|N - N(V)|`` (B,).
+
+    Args:
+        problem: the batch and its masks.
+        params: one :class:`RestorationParams` per mesh.
+        lam: optional (B,) fidelity weights replacing ``params[b].lam`` (may require grad).
+        differentiable: keep the autograd graph through the iterations (module doc); needs
+            ``n_solver="direct"``.
     """
 
     main_key = "verts"
 
-    def __init__(self, problem: Problem, params: Sequence[RestorationParams]):
+    def __init__(self, problem: Problem, params: Sequence[RestorationParams], lam: torch.Tensor | None = None,
+                 differentiable: bool = False):
         meshes = problem.meshes
         self.problem, self.params, self.n_items = problem, list(params), len(meshes)
+        self.differentiable = differentiable
         shared = ("max_iter", "tol", "gd_steps", "n_solver", "cg_rtol", "cg_maxiter", "armijo_c1", "armijo_shrink",
                   "rho1_lengths", "refresh_from")
         for name in shared:
             if len({getattr(p, name) for p in self.params}) > 1:
                 raise InputError(f"restoration parameter {name} must be the same for every mesh of a batch")
         self.p0 = self.params[0]
+        if differentiable and self.p0.n_solver != "direct":
+            raise InputError("the differentiable restoration needs n_solver='direct' (its backward is the "
+                             f"adjoint solve), got n_solver={self.p0.n_solver!r}")
         topo = meshes.topology
         self.faces = topo.faces
         edge_ids, self.face_a, self.face_b = interior_edges(meshes)
@@ -84,7 +106,7 @@ class RestorationScheme(Scheme):
         self.vb, self.fb = meshes.vertex_batch, meshes.face_batch
         self.eb = self.vb[self.edges[:, 0]]
         v = meshes.verts_packed()
-        self.lam = _per_mesh(self.params, "lam", v)[self.vb]
+        self.lam = (_per_mesh(self.params, "lam", v) if lam is None else lam)[self.vb]
         self.a = _per_mesh(self.params, "a", v)[self.eb]
         self.beta1_mesh = _per_mesh(self.params, "beta1", v)
         self.beta1 = self.beta1_mesh[self.eb]
@@ -103,7 +125,8 @@ class RestorationScheme(Scheme):
         return torch.where(self.lock < 0, free, self.lock > 0)
 
     def init(self):
-        v = self.problem.meshes.verts_packed().detach()
+        v = self.problem.meshes.verts_packed()
+        v = v if self.differentiable else v.detach()
         n = face_normals(v, self.faces)
         zeros_b = v.new_zeros(self.n_items)
         return {"verts": v, "normals": n, "rho1": v.new_zeros(self.edges.shape[0], 3), "rho2": torch.zeros_like(n),
@@ -111,6 +134,7 @@ class RestorationScheme(Scheme):
                 "count": zeros_b.clone(), "res_t": zeros_b.clone(), "res_n": zeros_b.clone()}
 
     def _D(self, verts: torch.Tensor) -> JumpOperator:
+        verts = verts if self.differentiable else verts.detach()
         return jump_operator(verts, self.edges, self.face_a, self.face_b, self.faces.shape[0])
 
     # ---- the three sub-steps --------------------------------------------------------------
@@ -152,12 +176,56 @@ class RestorationScheme(Scheme):
         return out.index_add_(0, self.fb, rowdot(z, face_normals(trial, self.faces) - normals))
 
     def vstep_gradient(self, verts: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(J_V (B,), grad (V, 3))`` by autograd; ``z`` (F, 3) is ``rho2 - beta2 N``."""
+        """``(J_V (B,), grad (V, 3))``: the partial gradient of ``J_V`` in ``verts``, by autograd;
+        ``z`` (F, 3) is ``rho2 - beta2 N``.
+
+        In differentiable mode the gradient is taken by ``torch.func.grad``: the partial
+        derivative holds ``z``, ``lam`` and the target fixed even where they depend on ``verts``
+        through the outer graph, and the result stays differentiable in all of them.
+        """
+        if self.differentiable:
+            def total(x):
+                energy = self._vstep_energy(x, z)
+                return energy.sum(), energy.detach()
+
+            grad, energy = torch.func.grad(total, has_aux=True)(verts)
+            return energy, grad
         with torch.enable_grad():
             x = verts.detach().requires_grad_(True)
             energy = self._vstep_energy(x, z)
             (grad,) = torch.autograd.grad(energy.sum(), x)
         return energy.detach(), grad
+
+    @torch.no_grad()
+    def armijo_steps(self, verts: torch.Tensor, grad: torch.Tensor, z: torch.Tensor, step: torch.Tensor,
+                     active: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-mesh Armijo backtracking (thesis 2.28) along ``-grad`` (V, 3).
+
+        The first trial is ``min(2 * step, step_max)``, halved (``armijo_shrink``) until
+        ``J_V`` falls by at least ``c1 * step * |grad|²``. Computed without autograd: the steps
+        are locally constant functions of the inputs.
+
+        Returns:
+            ``(taken, step)``, both (B,): the accepted step (0 where none was accepted or the
+            mesh is inactive) and the updated last accepted step.
+        """
+        p = self.p0
+        normals = face_normals(verts, self.faces)
+        gsq = item_norm(grad, self.vb, self.n_items) ** 2
+        trial_step = torch.minimum(2 * step, torch.full_like(step, p.step_max))
+        pending = active & (gsq > 0)
+        taken = torch.zeros_like(step)
+        for _ in range(MAX_BACKTRACKS):
+            if not bool(pending.any()):
+                break
+            trial = verts - (trial_step * pending)[self.vb, None] * grad
+            ok = self._vstep_change(verts, trial, normals, z) <= -p.armijo_c1 * trial_step * gsq
+            accept = pending & ok
+            taken = torch.where(accept, trial_step, taken)
+            step = torch.where(accept, trial_step, step)
+            pending = pending & ~ok
+            trial_step = torch.where(pending, trial_step * p.armijo_shrink, trial_step)
+        return taken, step
 
     def v_step(self, verts: torch.Tensor, z: torch.Tensor, step: torch.Tensor, active: torch.Tensor
                ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -165,25 +233,10 @@ class RestorationScheme(Scheme):
 
         Returns the new vertices (V, 3) and the last accepted step per mesh (B,).
         """
-        p = self.p0
-        for _ in range(p.gd_steps):
+        for _ in range(self.p0.gd_steps):
             _, grad = self.vstep_gradient(verts, z)
-            normals = face_normals(verts, self.faces)
-            gsq = item_norm(grad, self.vb, self.n_items) ** 2
-            trial_step = torch.minimum(2 * step, torch.full_like(step, p.step_max))
-            pending = active & (gsq > 0)
-            new = verts
-            for _ in range(MAX_BACKTRACKS):
-                if not bool(pending.any()):
-                    break
-                trial = verts - (trial_step * pending)[self.vb, None] * grad
-                ok = self._vstep_change(verts, trial, normals, z) <= -p.armijo_c1 * trial_step * gsq
-                accept = pending & ok
-                new = torch.where(accept[self.vb, None], trial, new)
-                step = torch.where(accept, trial_step, step)
-                pending = pending & ~ok
-                trial_step = torch.where(pending, trial_step * p.armijo_shrink, trial_step)
-            verts = new
+            taken, step = self.armijo_steps(verts.detach(), grad.detach(), z.detach(), step, active)
+            verts = verts - taken[self.vb, None] * grad
         return verts, step
 
     def step(self, state, active):

@@ -22,7 +22,7 @@ class JumpOperator:
 
     Attributes:
         face_a, face_b: (E_int,) long, the two faces of each interior edge (``a < b``).
-        lengths: (E_int,) edge lengths ``l_e`` (frozen; no autograd).
+        lengths: (E_int,) edge lengths ``l_e`` (constants of the V-step, whose ``J_V`` has no ``D``).
         n_faces: total faces F of the batch.
     """
 
@@ -60,8 +60,11 @@ def interior_edges(meshes: Meshes) -> tuple[torch.Tensor, torch.Tensor, torch.Te
 
 def jump_operator(verts: torch.Tensor, edges: torch.Tensor, face_a: torch.Tensor, face_b: torch.Tensor,
                   n_faces: int) -> JumpOperator:
-    """``D`` with the edge lengths of ``verts`` (V, 3) for the interior ``edges`` (E_int, 2)."""
-    return JumpOperator(face_a, face_b, edge_lengths(verts.detach(), edges), n_faces)
+    """``D`` with the edge lengths of ``verts`` (V, 3) for the interior ``edges`` (E_int, 2).
+
+    The lengths keep ``verts``' autograd graph; pass ``verts.detach()`` to freeze them.
+    """
+    return JumpOperator(face_a, face_b, edge_lengths(verts, edges), n_faces)
 
 
 def mc_penalty(t: torch.Tensor, a: torch.Tensor | float) -> torch.Tensor:

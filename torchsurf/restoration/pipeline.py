@@ -82,9 +82,21 @@ def _checked_rows(x, rows: int, cols: int | None, like: torch.Tensor, name: str)
     return x
 
 
+def _checked_lam(lam, n: int, like: torch.Tensor) -> torch.Tensor:
+    """(B,) per-mesh fidelity weights from a number or a (B,) tensor, keeping autograd."""
+    lam = torch.as_tensor(lam, device=like.device).to(like.dtype)
+    if lam.dim() == 0:
+        lam = lam.expand(n)
+    if tuple(lam.shape) != (n,):
+        raise InputError(f"lam must be one number or one per mesh ({n},), got shape {tuple(lam.shape)}")
+    if not bool(torch.isfinite(lam).all()) or bool((lam < 0).any()):
+        raise InputError(f"lam must be finite and >= 0, got {lam.detach().tolist()}")
+    return lam
+
+
 def restore(meshes: Meshes, params: RestorationParams | str | Sequence = None, *, target=None,
-            vertex_mask=None, edge_lock=None, progress: bool = False, callbacks=(), time_budget=None
-            ) -> RestorationResult:
+            vertex_mask=None, edge_lock=None, lam=None, differentiable: bool = False, progress: bool = False,
+            callbacks=(), time_budget=None) -> RestorationResult:
     """Minimise the restoration energy (thesis eq. 2.4) by ADMM, one problem per mesh of the batch.
 
     Args:
@@ -95,6 +107,11 @@ def restore(meshes: Meshes, params: RestorationParams | str | Sequence = None, *
         vertex_mask: (V,) fidelity mask ``M_V`` in [0, 1] (default 1: pure denoising).
         edge_lock: (E,) integers over ``meshes.topology.edges``: -1 free (sharp-edge test), 0
             forced smooth (e.g. inside holes), 1 forced sharp (default: all free).
+        lam: fidelity weight replacing ``params.lam``: a number or a (B,) tensor, one per mesh
+            (normalised units; may require grad).
+        differentiable: keep autograd through the normalisation and every iteration, so the
+            result's vertices can be back-propagated to the input vertices, ``target`` and
+            ``lam`` (see :mod:`torchsurf.restoration.admm`; needs ``n_solver="direct"``).
         progress: tqdm bar; callbacks, time_budget: passed to :func:`torchsurf.loop.run`.
 
     Returns:
@@ -102,7 +119,8 @@ def restore(meshes: Meshes, params: RestorationParams | str | Sequence = None, *
     """
     check_meshes(meshes, "restore")
     plist = _params_per_mesh(params, len(meshes))
-    v = meshes.verts_packed().detach()
+    v = meshes.verts_packed()
+    v = v if differentiable else v.detach()
     target = v if target is None else _checked_rows(target, v.shape[0], 3, v, "target").to(v.dtype)
     mask = (torch.ones_like(v[:, 0]) if vertex_mask is None
             else _checked_rows(vertex_mask, v.shape[0], None, v, "vertex_mask").to(v.dtype))
@@ -122,9 +140,10 @@ def restore(meshes: Meshes, params: RestorationParams | str | Sequence = None, *
         raise InputError("a mesh has zero mean edge length; nothing to restore")
     normal = (v - center[vb]) / scale[vb, None]
     problem = Problem(meshes.with_verts(normal), (target - center[vb]) / scale[vb, None], mask, lock)
-    scheme = RestorationScheme(problem, plist)
-    result = run(scheme, max_iter=plist[0].max_iter, tol=plist[0].tol,
-                 progress=progress, callbacks=callbacks, time_budget=time_budget)
+    lam = None if lam is None else _checked_lam(lam, n, v)
+    scheme = RestorationScheme(problem, plist, lam=lam, differentiable=differentiable)
+    result = run(scheme, max_iter=plist[0].max_iter, tol=plist[0].tol, progress=progress,
+                 callbacks=callbacks, time_budget=time_budget, grad=differentiable)
     out = result.state["verts"] * scale[vb, None] + center[vb]
     return RestorationResult(meshes.with_verts(out), result, result.state["sharp"], plist, scheme.eb)
 
