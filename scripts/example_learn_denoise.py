@@ -14,8 +14,13 @@ branch has slope ``eps / (eps - 1)``, 6 at the preset's 1.2, and through 20 unro
 iterations that expansion makes the unrolled map so sensitive to ``lam`` that its local
 gradient no longer follows the trend of the loss; at ``eps = 2`` (slope 2) it does.
 
+When the shared Gaussian denoising pairs are present (``$TORCHSURF_DATA/denoising``, see
+``benchkit.data_dir``), their MSAE at the starting and at the learned ``lam`` is printed too: a
+check on real CAD meshes that took no part in the training.
+
 Usage: ``python scripts/example_learn_denoise.py [--quick] [--threads N] [--epochs N]
-[--iters N] [--lr X] [--lam0 X]``. ``--quick``: small meshes, a few epochs (a smoke run).
+[--iters N] [--lr X] [--lam0 X]``. ``--quick``: small meshes, a few epochs, no shared pairs
+(a smoke run).
 """
 
 from __future__ import annotations
@@ -35,6 +40,8 @@ VALID = [(7, (1.0, 0.8, 1.2), 0.3, 11), (6, (1.1, 1.1, 0.9), 0.3, 12)]
 QUICK_TRAIN = [(3, (1.0, 1.0, 1.0), 0.3, 1), (3, (1.3, 1.0, 0.8), 0.3, 2)]
 QUICK_VALID = [(3, (1.0, 0.8, 1.2), 0.3, 11)]
 PARAMS = load_params("denoise-gaussian", {"eps": 2.0})
+#: Shared pairs with Gaussian noise (the impulsive one needs another preset).
+SHARED = ("Fandisk0.3", "Block0.4")
 
 
 @dataclass(frozen=True)
@@ -68,6 +75,12 @@ def validation_msae(layer: DenoiseLayer, pairs: Pairs) -> float:
         return float(msae(layer(pairs.noisy), pairs.clean.verts_packed(), pairs.clean).mean())
 
 
+def shared_pairs(folder) -> dict[str, Pairs]:
+    """The :data:`SHARED` pairs found under ``folder`` (``NAME/Noisy.obj``, ``NAME/Original.obj``)."""
+    found = [folder / name for name in SHARED if (folder / name / "Noisy.obj").is_file()]
+    return {d.name: Pairs(Meshes.load(d / "Noisy.obj"), Meshes.load(d / "Original.obj")) for d in found}
+
+
 def train(train_pairs: Pairs, valid_pairs: Pairs, epochs: int, iters: int, lr: float, lam0: float,
           report=print) -> dict:
     """Adam on ``log(lam)``, one full-batch step per epoch; returns the per-epoch history
@@ -92,13 +105,13 @@ def train(train_pairs: Pairs, valid_pairs: Pairs, epochs: int, iters: int, lr: f
 
 
 def main():
-    from benchkit import parse_args
+    from benchkit import data_dir, parse_args
 
     args = parse_args(__doc__, epochs=(int, 15, "Adam steps (default 15; --quick: 3)"),
                       iters=(int, 20, "unrolled ADMM iterations (default 20; --quick: 6)"),
                       lr=(float, 0.4, "Adam learning rate on log(lam)"),
                       lam0=(float, 30.0, "starting lam (deliberately poor)"))
-    quick = args.quick
+    t0, quick = time.perf_counter(), args.quick
     train_pairs = make_pairs(QUICK_TRAIN if quick else TRAIN)
     valid_pairs = make_pairs(QUICK_VALID if quick else VALID)
     epochs, iters = (3, 6) if quick else (args.epochs, args.iters)
@@ -109,7 +122,15 @@ def main():
     h = train(train_pairs, valid_pairs, epochs, iters, args.lr, args.lam0)
     start, end = h["valid_msae"][0], h["valid_msae"][-1]
     print(f"validation MSAE {start:.4f} -> {end:.4f} rad² ({100 * (1 - end / start):.1f}% lower), "
-          f"lam {h['lam'][0]:.3g} -> {h['lam'][-1]:.3g}, {h['seconds']:.1f} s wall, {torch.get_num_threads()} thread(s)")
+          f"lam {h['lam'][0]:.3g} -> {h['lam'][-1]:.3g}, training {h['seconds']:.1f} s wall, "
+          f"{torch.get_num_threads()} thread(s)")
+    for name, pairs in ({} if quick else shared_pairs(data_dir() / "denoising")).items():
+        noisy = float(msae(pairs.noisy.verts_packed(), pairs.clean.verts_packed(), pairs.clean).mean())
+        before, after = (validation_msae(DenoiseLayer(PARAMS, n_iter=iters, lam=lam), pairs)
+                         for lam in (h["lam"][0], h["lam"][-1]))
+        print(f"shared {name}: MSAE noisy {noisy:.4f}, lam {h['lam'][0]:.3g} {before:.4f}, learned lam "
+              f"{h['lam'][-1]:.3g} {after:.4f} rad² ({100 * (1 - after / before):.1f}% lower)")
+    print(f"total {time.perf_counter() - t0:.1f} s wall")
 
 
 if __name__ == "__main__":
