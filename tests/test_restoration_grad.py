@@ -132,6 +132,22 @@ def test_differentiable_mode_has_the_plain_schemes_forward_map():
     assert not torch.equal(restore(both, plist[0]).meshes.verts_packed(), plain)  # lam matters
 
 
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_unrolled_gradients_on_cuda_match_cpu():
+    clean, noisy = noisy_mesh(3)
+
+    def grads(device):
+        x = noisy.verts_packed().to(device).requires_grad_()
+        lam = torch.tensor([0.3], dtype=torch.float64, device=device, requires_grad=True)
+        m = noisy.to(device)
+        normal_loss(unrolled_denoise(m.with_verts(x), PARAMS, 3, lam=lam), clean.to(device)).backward()
+        return x.grad, lam.grad
+
+    (gx, gl), (cx, cl) = grads("cpu"), grads("cuda")
+    assert cx.device.type == "cuda"
+    assert torch.allclose(cx.cpu(), gx, atol=1e-8) and torch.allclose(cl.cpu(), gl, atol=1e-8)
+
+
 def test_denoise_layer_learns_through_log_lam():
     clean, noisy = noisy_mesh(3)
     layer = DenoiseLayer(PARAMS, n_iter=3, lam=30.0)

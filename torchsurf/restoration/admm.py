@@ -106,6 +106,8 @@ class RestorationScheme(Scheme):
         self.vb, self.fb = meshes.vertex_batch, meshes.face_batch
         self.eb = self.vb[self.edges[:, 0]]
         v = meshes.verts_packed()
+        if lam is not None and tuple(lam.shape) != (self.n_items,):
+            raise InputError(f"lam must have shape ({self.n_items},), one per mesh, got {tuple(lam.shape)}")
         self.lam = (_per_mesh(self.params, "lam", v) if lam is None else lam)[self.vb]
         self.a = _per_mesh(self.params, "a", v)[self.eb]
         self.beta1_mesh = _per_mesh(self.params, "beta1", v)

@@ -21,6 +21,12 @@ Which gradients, and how exact:
   input), the branch of the firm threshold (zero / shrink / identity) and the Armijo step
   sizes (chosen on detached values). The map is piecewise smooth: these choices switch on
   sets of measure zero, where the gradient is one-sided.
+
+The graph of every iteration is kept until the backward pass, so memory grows linearly with
+``n_iter``. Through many iterations the unrolled map can be very sensitive to its inputs (the
+firm threshold's middle branch expands by ``eps / (eps - 1)`` per iteration): the gradient is
+then still the exact local derivative, but says little about the loss beyond a tiny
+neighbourhood (``scripts/example_learn_denoise.py`` shows it for ``lam``).
 """
 
 from __future__ import annotations
