@@ -10,6 +10,30 @@ import torch
 # machine stalls badly when torch's threads oversubscribe its cores.
 torch.set_num_threads(1)
 
+DEVICES = ("cpu", "cuda")
+
+
+def pytest_addoption(parser):
+    parser.addoption("--device", choices=(*DEVICES, "all"), default="all",
+                     help="devices for the tests that take the `device` fixture (default: all available)")
+
+
+def pytest_generate_tests(metafunc):
+    """Run every test that takes ``device`` once per device chosen by ``--device``; a chosen
+    device that is not available gives a skipped test, not an error."""
+    if "device" not in metafunc.fixturenames:
+        return
+    chosen = metafunc.config.getoption("device")
+    params = []
+    for name in DEVICES if chosen == "all" else (chosen,):
+        if name == "cuda" and not torch.cuda.is_available():
+            if chosen == "all":
+                continue
+            params.append(pytest.param(name, id=name, marks=pytest.mark.skip(reason="CUDA is not available")))
+        else:
+            params.append(pytest.param(name, id=name))
+    metafunc.parametrize("device", params)
+
 DATA = Path(os.environ.get("TORCHSURF_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 MESH_DIR = DATA / "meshes"
 SHARED_MESHES = sorted(MESH_DIR.glob("*")) if MESH_DIR.is_dir() else []
