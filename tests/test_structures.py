@@ -7,14 +7,14 @@ from torchsurf.errors import InputError
 from torchsurf.structures import Meshes, icosphere, read_mesh, torus
 
 
-def _batch():
+def _batch(device="cpu"):
     a, b = icosphere(1), torus(8, 5)
-    return Meshes([a[0], b[0]], [a[1], b[1]]), (a, b)
+    return Meshes([a[0], b[0]], [a[1], b[1]], device=device), tuple((v.to(device), f.to(device)) for v, f in (a, b))
 
 
-def test_packed_list_padded_views():
-    m, (a, b) = _batch()
-    assert len(m) == 2
+def test_packed_list_padded_views(device):
+    m, (a, b) = _batch(device)
+    assert len(m) == 2 and m.device.type == device and m.faces_packed().device.type == device
     assert m.verts_packed().shape == (a[0].shape[0] + b[0].shape[0], 3)
     assert m.num_verts_per_mesh().tolist() == [a[0].shape[0], b[0].shape[0]]
     assert torch.equal(m.faces_packed()[a[1].shape[0]:], b[1] + a[0].shape[0])
@@ -26,16 +26,20 @@ def test_packed_list_padded_views():
     assert torch.equal(m[1].verts_packed(), b[0])
 
 
-def test_default_dtype_and_to():
+def test_default_dtype_and_to(device):
     v, f = icosphere(1)
     m = Meshes(v.float().numpy(), f.numpy())
     assert m.dtype == torch.float64
-    m32 = m.to(dtype=torch.float32)
+    m32 = m.to(device, dtype=torch.float32)
     assert m32.dtype == torch.float32 and m32.faces_packed().dtype == torch.long
+    assert {t.device.type for t in (m32.verts_packed(), m32.faces_packed(), m32.vertex_ptr, m32.topology.edges)} \
+        == {device}
+    back = m32.to("cpu", torch.float64)
+    assert torch.equal(back.faces_packed(), m.faces_packed()) and torch.equal(back.verts_packed(), v.float().double())
 
 
-def test_with_verts_shares_topology_and_keeps_grad():
-    m, _ = _batch()
+def test_with_verts_shares_topology_and_keeps_grad(device):
+    m, _ = _batch(device)
     t = m.topology
     v = m.verts_packed().clone().requires_grad_()
     m2 = m.with_verts(v)
@@ -52,9 +56,9 @@ def test_trimesh_roundtrip():
 
 
 @pytest.mark.parametrize("ext", [".obj", ".ply", ".stl", ".off"])
-def test_file_roundtrip(tmp_path, ext):
+def test_file_roundtrip(tmp_path, ext, device):
     v, f = icosphere(1)
-    m = Meshes(v, f)
+    m = Meshes(v, f, device=device)
     path = tmp_path / f"s{ext}"
     m.save(path)
     v2, f2 = read_mesh(path)
@@ -83,10 +87,10 @@ def test_save_is_atomic_and_never_clobbers(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["a.obj"]  # no temporaries left behind
 
 
-def test_drop_unreferenced():
+def test_drop_unreferenced(device):
     v, f = icosphere(1)
-    v = torch.cat([v[:3], torch.ones(2, 3, dtype=torch.float64), v[3:]])
-    f = torch.where(f >= 3, f + 2, f)
+    v = torch.cat([v[:3], torch.ones(2, 3, dtype=torch.float64), v[3:]]).to(device)
+    f = torch.where(f >= 3, f + 2, f).to(device)
     m = Meshes(v, f)
     assert m.reports[0].warnings[0].indices == [3, 4]
     clean = m.drop_unreferenced()

@@ -4,10 +4,11 @@ from torchsurf.structures import Meshes, grid, icosphere, torus, uv_sphere
 from torchsurf.structures.summary import mesh_summary
 
 
-def test_icosphere_counts_and_euler():
+def test_icosphere_counts_and_euler(device):
     v, f = icosphere(3)
-    m = Meshes(v, f)
+    m = Meshes(v, f, device=device)
     t = m.topology
+    assert t.edges.device == m.device and t.one_rings[1].device == m.device
     assert t.n_edges * 2 == 3 * f.shape[0]
     assert v.shape[0] - t.n_edges + f.shape[0] == 2
     assert (t.edges[:, 0] < t.edges[:, 1]).all()
@@ -15,28 +16,28 @@ def test_icosphere_counts_and_euler():
     assert mesh_summary(m)["genus"] == 0
 
 
-def test_torus_genus_one():
-    m = Meshes(*torus(24, 12))
+def test_torus_genus_one(device):
+    m = Meshes(*torus(24, 12), device=device)
     s = mesh_summary(m)
     assert s["euler_characteristic"] == 0 and s["genus"] == 1 and s["closed"]
 
 
-def test_face_edges_are_opposite_corners():
+def test_face_edges_are_opposite_corners(device):
     v, f = uv_sphere(8, 12)
-    t = Meshes(v, f).topology
-    e = t.edges[t.face_edges]  # (F, 3, 2)
+    t = Meshes(v, f, device=device).topology
+    e = (t.edges[t.face_edges]).cpu()  # (F, 3, 2)
     for c in range(3):
         pair = torch.sort(torch.stack([f[:, (c + 1) % 3], f[:, (c + 2) % 3]], 1), dim=1).values
         assert torch.equal(e[:, c], pair)
         assert not (e[:, c] == f[:, c:c + 1]).any()
 
 
-def test_edge_faces_and_face_adjacency():
+def test_edge_faces_and_face_adjacency(device):
     v, f = icosphere(2)
-    t = Meshes(v, f).topology
+    t = Meshes(v, f, device=device).topology
     ef = t.edge_faces
     assert (ef[:, 0] < ef[:, 1]).all()
-    adj = t.face_adjacency
+    adj = t.face_adjacency.cpu()
     # adjacency is symmetric and neighbours share exactly the opposite edge
     for c in range(3):
         g = adj[:, c]
@@ -45,12 +46,12 @@ def test_edge_faces_and_face_adjacency():
         assert ((adj[g] == torch.arange(f.shape[0])[:, None]).any(1)).all()
 
 
-def test_grid_boundary_loop_in_order():
+def test_grid_boundary_loop_in_order(device):
     v, f = grid(5, 4)
-    t = Meshes(v, f).topology
+    t = Meshes(v, f, device=device).topology
     loops = t.boundary_loops
-    assert len(loops) == 1
-    loop = loops[0]
+    assert len(loops) == 1 and loops[0].device == t.device
+    loop = loops[0].cpu()
     assert loop.numel() == 2 * (5 + 4) - 4
     # consecutive loop vertices are boundary edges; counter-clockwise: positive signed area
     p = v[loop, :2]
@@ -60,11 +61,11 @@ def test_grid_boundary_loop_in_order():
     assert torch.allclose(d, torch.full_like(d, d.min()), atol=0.34)  # unit steps along the sides
 
 
-def test_one_rings_cyclic():
+def test_one_rings_cyclic(device):
     for v, f in (icosphere(2), grid(6, 5, jitter=0.3)):
-        m = Meshes(v, f)
+        m = Meshes(v, f, device=device)
         t = m.topology
-        ptr, idx = t.one_rings
+        ptr, idx = (x.cpu() for x in t.one_rings)
         face_set = {tuple(sorted(x)) for x in f.tolist()}
         for i in range(v.shape[0]):
             ring = idx[ptr[i]:ptr[i + 1]].tolist()
@@ -80,12 +81,12 @@ def test_one_rings_cyclic():
         assert (i, ring[0], ring[1]) in oriented
 
 
-def test_components_and_batch_offsets():
+def test_components_and_batch_offsets(device):
     a = icosphere(1)
     b = torus(6, 4)
-    m = Meshes([a[0], b[0]], [a[1], b[1]])
+    m = Meshes([a[0], b[0]], [a[1], b[1]], device=device)
     t = m.topology
-    assert t.n_components == 2
-    assert torch.equal(t.components[: a[0].shape[0]], torch.zeros(a[0].shape[0], dtype=torch.long))
+    assert t.n_components == 2 and t.components.device == m.device
+    assert torch.equal(t.components[: a[0].shape[0]].cpu(), torch.zeros(a[0].shape[0], dtype=torch.long))
     assert (m.edge_batch[:-1] <= m.edge_batch[1:]).all()
-    assert torch.equal(m.faces_list()[1], b[1])
+    assert torch.equal(m.faces_list()[1].cpu(), b[1])
