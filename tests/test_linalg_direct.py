@@ -46,105 +46,108 @@ def symmetric_builder(A):
     return lambda w: coo(A.indices(), (w + w[perm]) / 2, A.shape)
 
 
-def rhs(n, k, seed=0):
-    return torch.from_numpy(np.random.default_rng(seed).standard_normal((n, k)))
+def rhs(n, k, seed=0, device="cpu"):
+    return torch.from_numpy(np.random.default_rng(seed).standard_normal((n, k))).to(device)
 
 
 @pytest.mark.parametrize("backend", BACKENDS + ["auto"])
-def test_spd_solve_matches_scipy(backend):
+def test_spd_solve_matches_scipy(backend, device):
     S = grid_laplacian()
-    B = rhs(S.shape[0], 3)
-    ref = spl.spsolve(S.tocsc(), B.numpy())
-    A = from_scipy(S)
-    np.testing.assert_allclose(solve(A, B, backend=backend).numpy(), ref, rtol=1e-10, atol=1e-12)
+    B = rhs(S.shape[0], 3, device=device)
+    ref = spl.spsolve(S.tocsc(), B.cpu().numpy())
+    A = from_scipy(S, device=device)
+    X = solve(A, B, backend=backend)
+    assert X.device == B.device  # host backends copy B to the CPU and the solution back
+    np.testing.assert_allclose(X.cpu().numpy(), ref, rtol=1e-10, atol=1e-12)
     x = solve(A, B[:, 0], backend=backend)
-    assert x.shape == (S.shape[0],)
-    np.testing.assert_allclose(x.numpy(), ref[:, 0], rtol=1e-10, atol=1e-12)
+    assert x.shape == (S.shape[0],) and x.device == B.device
+    np.testing.assert_allclose(x.cpu().numpy(), ref[:, 0], rtol=1e-10, atol=1e-12)
 
 
-def test_auto_picks_cholesky_for_spd_and_lu_otherwise():
-    assert factorize(from_scipy(grid_laplacian())).backend == ("cholmod" if cholmod_available()
-                                                               else "cholespy")
+def test_auto_picks_cholesky_for_spd_and_lu_otherwise(device):
+    # CHOLMOD (scikit-sparse) solves on the host; cholespy solves on the matrix's device
+    expect = "cholmod" if cholmod_available() and device == "cpu" else "cholespy"
+    assert factorize(from_scipy(grid_laplacian(), device=device)).backend == expect
     N = nonsymmetric()
-    f = factorize(from_scipy(N))
-    assert f.backend == "superlu"
+    f = factorize(from_scipy(N, device=device))
+    assert f.backend == "superlu" and f.device.type == device
     B = rhs(N.shape[0], 2)
-    np.testing.assert_allclose(f.solve(B).numpy(), spl.spsolve(N.tocsc(), B.numpy()), rtol=1e-10)
-    np.testing.assert_allclose(f.solve_transpose(B).numpy(), spl.spsolve(N.T.tocsc(), B.numpy()),
+    np.testing.assert_allclose(f.solve(B.to(device)).cpu().numpy(), spl.spsolve(N.tocsc(), B.numpy()), rtol=1e-10)
+    np.testing.assert_allclose(f.solve_transpose(B.to(device)).cpu().numpy(), spl.spsolve(N.T.tocsc(), B.numpy()),
                                rtol=1e-10)
 
 
-def test_auto_falls_back_to_lu_for_symmetric_indefinite():
+def test_auto_falls_back_to_lu_for_symmetric_indefinite(device):
     S = grid_laplacian(shift=-1.0)  # positive diagonal, but eigenvalues on both sides of 0
     B = rhs(S.shape[0], 2)
-    f = factorize(from_scipy(S))
+    f = factorize(from_scipy(S, device=device))
     assert f.backend == "superlu"
     assert cache_info()["factorizations"] == 2  # the failed Cholesky attempt, then LU
-    np.testing.assert_allclose(f.solve(B).numpy(), spl.spsolve(S.tocsc(), B.numpy()), rtol=1e-9)
+    np.testing.assert_allclose(f.solve(B.to(device)).cpu().numpy(), spl.spsolve(S.tocsc(), B.numpy()), rtol=1e-9)
 
 
 @pytest.mark.parametrize("backend", CHOLESKY)
-def test_cholesky_backends_reject_non_spd(backend):
+def test_cholesky_backends_reject_non_spd(backend, device):
     with pytest.raises(SolverError, match="not positive definite"):
-        factorize(from_scipy(grid_laplacian(shift=-1.0)), backend=backend)
+        factorize(from_scipy(grid_laplacian(shift=-1.0), device=device), backend=backend)
     with pytest.raises(SolverError, match="rows 0, 1"):
-        factorize(from_scipy(sp.diags([-1.0, 0.0, 2.0])), backend=backend)
+        factorize(from_scipy(sp.diags([-1.0, 0.0, 2.0]), device=device), backend=backend)
     with pytest.raises(InputError, match="symmetric"):
-        factorize(from_scipy(nonsymmetric()), backend=backend)
+        factorize(from_scipy(nonsymmetric(), device=device), backend=backend)
 
 
-def test_singular_matrix_raises_solver_error():
-    singular = from_scipy(sp.csr_matrix(np.array([[1.0, 1.0], [1.0, 1.0]])))
+def test_singular_matrix_raises_solver_error(device):
+    singular = from_scipy(sp.csr_matrix(np.array([[1.0, 1.0], [1.0, 1.0]])), device=device)
     with pytest.raises(SolverError, match="singular"):
-        solve(singular, torch.ones(2, dtype=torch.float64))
+        solve(singular, torch.ones(2, dtype=torch.float64, device=device))
 
 
 @pytest.mark.parametrize("backend", BACKENDS + ["auto"])
-def test_gradcheck_values_and_b(backend):
-    A = from_scipy(grid_laplacian(nx=4, shift=0.5))
+def test_gradcheck_values_and_b(backend, device):
+    A = from_scipy(grid_laplacian(nx=4, shift=0.5), device=device)
     build = symmetric_builder(A)
     w = A.values().clone().requires_grad_()
-    B = rhs(16, 2).requires_grad_()
+    B = rhs(16, 2, device=device).requires_grad_()
     assert torch.autograd.gradcheck(lambda w, B: solve(build(w), B, backend=backend), (w, B))
     b = B[:, 0].detach().clone().requires_grad_()
     assert torch.autograd.gradcheck(lambda b: solve(A, b, backend=backend), (b,))
 
 
-def test_gradcheck_nonsymmetric_values_and_transposed_solve():
-    A = from_scipy(nonsymmetric(nx=4))
+def test_gradcheck_nonsymmetric_values_and_transposed_solve(device):
+    A = from_scipy(nonsymmetric(nx=4), device=device)
     v = A.values().clone().requires_grad_()
-    B = rhs(16, 2).requires_grad_()
+    B = rhs(16, 2, device=device).requires_grad_()
     assert torch.autograd.gradcheck(lambda v, B: solve(coo(A.indices(), v, A.shape), B), (v, B))
     f = factorize(A)
     assert torch.autograd.gradcheck(f.solve_transpose, (B,))
     assert torch.autograd.gradcheck(f.solve, (B,))
 
 
-def test_value_gradient_matches_dense_solve():
+def test_value_gradient_matches_dense_solve(device):
     S = nonsymmetric(nx=5)
-    A = from_scipy(S)
+    A = from_scipy(S, device=device)
     v = A.values().clone().requires_grad_()
-    B = rhs(25, 3)
+    B = rhs(25, 3, device=device)
     (solve(coo(A.indices(), v, A.shape), B) ** 2).sum().backward()
-    dense = torch.from_numpy(S.toarray()).requires_grad_()
+    dense = torch.from_numpy(S.toarray()).to(device).requires_grad_()
     (torch.linalg.solve(dense, B) ** 2).sum().backward()
     row, col = A.indices()
     torch.testing.assert_close(v.grad, dense.grad[row, col], rtol=1e-10, atol=1e-12)
 
 
 @pytest.mark.parametrize("backend", BACKENDS + ["auto"])
-def test_factorization_is_reused_until_values_change(backend):
+def test_factorization_is_reused_until_values_change(backend, device):
     S = grid_laplacian()
-    A = from_scipy(S)
+    A = from_scipy(S, device=device)
     v = A.values().clone().requires_grad_()
-    solve(coo(A.indices(), v, A.shape), rhs(64, 2), backend=backend).sum().backward()
-    solve(A, rhs(64, 1, seed=1), backend=backend)
-    solve(from_scipy(S), rhs(64, 1, seed=2), backend=backend)  # equal values in a new tensor
+    solve(coo(A.indices(), v, A.shape), rhs(64, 2, device=device), backend=backend).sum().backward()
+    solve(A, rhs(64, 1, seed=1, device=device), backend=backend)
+    solve(from_scipy(S, device=device), rhs(64, 1, seed=2, device=device), backend=backend)  # equal values, new tensor
     info = cache_info()
     assert info["factorizations"] == 1 and info["hits"] == 2 and info["size"] == 1
-    A2 = from_scipy(grid_laplacian(shift=0.3))  # same pattern, new values
-    x = solve(A2, rhs(64, 1)[:, 0], backend=backend)
-    np.testing.assert_allclose(x.numpy(), spl.spsolve(grid_laplacian(shift=0.3).tocsc(),
+    A2 = from_scipy(grid_laplacian(shift=0.3), device=device)  # same pattern, new values
+    x = solve(A2, rhs(64, 1, device=device)[:, 0], backend=backend)
+    np.testing.assert_allclose(x.cpu().numpy(), spl.spsolve(grid_laplacian(shift=0.3).tocsc(),
                                                       rhs(64, 1)[:, 0].numpy()), rtol=1e-10)
     info = cache_info()
     assert info["factorizations"] == 2 and info["patterns"] == 1
@@ -159,9 +162,9 @@ def test_cholmod_reuses_the_symbolic_analysis():
     assert cache_info()["analyses"] == 1 and cache_info()["factorizations"] == 3
 
 
-def test_in_place_change_of_values_is_not_served_stale():
-    A = from_scipy(grid_laplacian())
-    b = rhs(64, 1)[:, 0]
+def test_in_place_change_of_values_is_not_served_stale(device):
+    A = from_scipy(grid_laplacian(), device=device)
+    b = rhs(64, 1, device=device)[:, 0]
     x1 = solve(A, b)
     A.values().mul_(2.0)
     torch.testing.assert_close(solve(A, b), x1 / 2)
@@ -180,23 +183,25 @@ def test_cache_is_bounded_and_least_recently_used(monkeypatch):
     assert cache_info()["factorizations"] == 4 and cache_info()["hits"] == 1
 
 
-def test_float32_solve():
+def test_float32_solve(device):
     S = grid_laplacian()
     B = rhs(64, 2)
     for backend in BACKENDS:
-        x = solve(from_scipy(S, dtype=torch.float32), B.float(), backend=backend)
-        assert x.dtype == torch.float32
-        np.testing.assert_allclose(x.numpy(), spl.spsolve(S.tocsc(), B.numpy()), rtol=1e-4,
+        x = solve(from_scipy(S, dtype=torch.float32, device=device), B.float().to(device), backend=backend)
+        assert x.dtype == torch.float32 and x.device.type == device
+        np.testing.assert_allclose(x.cpu().numpy(), spl.spsolve(S.tocsc(), B.numpy()), rtol=1e-4,
                                    atol=1e-5)
 
 
-def test_bad_inputs_raise_input_error():
-    A = from_scipy(grid_laplacian())
-    B = rhs(64, 2)
+def test_bad_inputs_raise_input_error(device):
+    A = from_scipy(grid_laplacian(), device=device)
+    B = rhs(64, 2, device=device)
     with pytest.raises(InputError, match="square"):
-        solve(from_scipy(sp.random(4, 5, 0.5, random_state=0)), torch.ones(4, dtype=torch.float64))
+        solve(from_scipy(sp.random(4, 5, 0.5, random_state=0), device=device), torch.ones(4, dtype=torch.float64))
     with pytest.raises(InputError, match=r"shape \(64,\) or \(64, k\)"):
-        solve(A, rhs(63, 2))
+        solve(A, rhs(63, 2, device=device))
+    with pytest.raises(InputError, match="B is on meta"):
+        solve(A, B.to("meta"))
     with pytest.raises(InputError, match="dtype"):
         solve(A, B.float())
     with pytest.raises(InputError, match="sparse_coo_tensor"):
@@ -207,7 +212,7 @@ def test_bad_inputs_raise_input_error():
     with pytest.raises(InputError, match="B has 1 non-finite"):
         solve(A, B)
     with pytest.raises(InputError, match="non-finite values"):
-        solve(coo(A.indices(), A.values() * float("nan"), A.shape), rhs(64, 1))
+        solve(coo(A.indices(), A.values() * float("nan"), A.shape), rhs(64, 1, device=device))
     with pytest.raises(InputError, match="float32 or float64"):
         factorize(A.to(torch.bfloat16))
 
@@ -218,17 +223,16 @@ def test_cholmod_backend_without_scikit_sparse_is_an_input_error():
         factorize(from_scipy(grid_laplacian()), backend="cholmod")
 
 
-@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_cuda_solve_and_gradient(backend):
+def test_many_columns_solve_and_gradient_stay_on_device(backend, device):
     S = grid_laplacian()
-    A = from_scipy(S, device="cuda")
+    A = from_scipy(S, device=device)
     build = symmetric_builder(A)
     w = A.values().clone().requires_grad_()
-    B = rhs(64, 130).cuda().requires_grad_()  # > 128 columns: cholespy's CUDA chunking
+    B = rhs(64, 130, device=device).requires_grad_()  # > 128 columns: cholespy's CUDA chunking
     X = solve(build(w), B, backend=backend)
-    assert X.is_cuda
+    assert X.device == B.device
     np.testing.assert_allclose(X.detach().cpu().numpy(), spl.spsolve(S.tocsc(), B.detach().cpu()
                                                                       .numpy()), rtol=1e-9)
     X.sum().backward()
-    assert w.grad.is_cuda and B.grad.is_cuda
+    assert w.grad.device == B.device and B.grad.device == B.device

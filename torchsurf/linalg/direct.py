@@ -8,9 +8,15 @@ Backends:
         matrix's device (CPU or CUDA); every new matrix is analysed and factored from scratch.
     ``"superlu"``: scipy's SuperLU (LU with partial pivoting, COLAMD ordering): any nonsingular
         matrix, slowest on large meshes. Runs on the CPU.
-    ``"auto"``: symmetric with a positive diagonal -> cholmod if importable, else cholespy; if
-        the Cholesky factorization finds A not positive definite, or A is not symmetric ->
-        superlu. :attr:`Factorization.backend` says which one ran.
+    ``"auto"``: symmetric with a positive diagonal -> cholmod if importable and A is on the
+        CPU, else cholespy; if the Cholesky factorization finds A not positive definite, or A is
+        not symmetric -> superlu. :attr:`Factorization.backend` says which one ran.
+
+Devices: the factorization always runs on the host (the matrix is copied to the CPU once per
+factorization). cholespy then solves on the matrix's device; cholmod and superlu copy every
+right-hand side to the CPU and the solution back. Results (and gradients) are always on the
+input's device. For a solve that never leaves the GPU use the iterative
+:func:`~torchsurf.linalg.cg` (SPD) or :func:`~torchsurf.linalg.bicgstab`.
 
 Cache: the last :data:`CACHE_SIZE` factorizations are kept (least recently used dropped
 first), keyed by the exact pattern and values, dtype, device and requested backend; as many
@@ -289,8 +295,8 @@ def _build(pattern: _Pattern, values: torch.Tensor, backend: str) -> Factorizati
                               "backend='superlu' or 'auto'") from None
     if backend == "auto" and pattern.symmetric_values(values) \
             and not pattern.nonpositive_diagonal(values):
-        try:
-            chol = "cholmod" if cholmod_available() else "cholespy"
+        try:  # cholmod solves on the host: on a GPU, cholespy keeps the solves on the device
+            chol = "cholmod" if cholmod_available() and values.device.type == "cpu" else "cholespy"
             return _cholesky(chol, pattern, values, "auto")
         except _NotPositiveDefinite:
             pass  # symmetric but indefinite: LU below
@@ -344,7 +350,8 @@ def solve(A: torch.Tensor, B: torch.Tensor, backend: str = "auto") -> torch.Tens
         backend: ``"auto"``, ``"cholmod"``, ``"cholespy"`` or ``"superlu"`` (see module doc).
 
     Returns:
-        X shaped like B.
+        X shaped like B, on B's device (see the module doc for the host copies of each backend;
+        :func:`~torchsurf.linalg.cg` is the all-device alternative).
 
     Gradients: with lam = A^-T G, ``grad_B = lam`` and
     ``grad_values = -(lam[row] * X[col]).sum(-1)`` (one number per stored entry, flowing back
