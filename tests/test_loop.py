@@ -13,8 +13,6 @@ from torchsurf.errors import InputError, NonFiniteError, TorchsurfError
 from torchsurf.loop import (Callback, CheckpointCallback, History, LogCallback, Runner, Scheme, item_sum,
                             load_checkpoint, run)
 
-DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
-
 KAPPAS = [2, 5, 10, 40]      # condition numbers -> GD rates rho = 1 - 1/kappa = .5, .8, .9, .975
 DIMS = [3, 5, 2, 4]          # unknowns per item (packed, different sizes)
 TOL = 1e-6
@@ -99,11 +97,17 @@ def rows(x, owner, i):
     return x[owner == i]
 
 
+def assert_same(a, b, device):
+    """Bitwise equal on the CPU; on CUDA to rounding, since its index_add (the per-item sums) adds
+    in no fixed order."""
+    tol = 0 if device == "cpu" else 1e-13
+    torch.testing.assert_close(a, b, rtol=tol, atol=tol, equal_nan=True)
+
+
 # ---------------------------------------------------------------------------------------------
 # per-item convergence, freezing, history
 # ---------------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("device", DEVICES)
 def test_per_item_convergence_matches_rate(device):
     scheme = PackedQuadratic(device=device)
     frozen = {}
@@ -136,10 +140,11 @@ def test_per_item_convergence_matches_rate(device):
     torch.testing.assert_close(res.state["x"], scheme.x_star, atol=1e-5, rtol=0)
 
 
-def test_history_shapes_nan_pattern_and_energy_decrease():
-    scheme = PackedQuadratic()
+def test_history_shapes_nan_pattern_and_energy_decrease(device):
+    scheme = PackedQuadratic(device=device)
     res = run(scheme, max_iter=2000, tol=TOL, progress=False)
     h = res.history
+    assert res.state["x"].device.type == device and h.residuals.device.type == "cpu"  # history on the host
     k = expected_iterations(KAPPAS, TOL)
     n, iters = len(KAPPAS), max(k)
     assert isinstance(h, History) and len(h) == iters
@@ -183,8 +188,8 @@ def test_default_residual_relative_change():
     assert res.stop_reason == "converged"
 
 
-def test_max_iter_stop():
-    res = run(PackedQuadratic(), max_iter=30, tol=TOL, progress=False)
+def test_max_iter_stop(device):
+    res = run(PackedQuadratic(device=device), max_iter=30, tol=TOL, progress=False)
     assert res.stop_reason == "max_iter"
     assert res.iteration == 30 and len(res.history) == 30
     assert res.iterations.tolist() == [20, 30, 30, 30]
@@ -234,44 +239,47 @@ class Geometric(Scheme):
 
     n_items = 3
 
+    def __init__(self, device="cpu"):
+        self.device = device
+
     def init(self):
-        return {"x": torch.ones(3, 2, dtype=torch.float32)}
+        return {"x": torch.ones(3, 2, dtype=torch.float32, device=self.device)}
 
     def step(self, state, active):
-        g = torch.tensor([1.0, 10.0, 1.0], dtype=torch.float32)[:, None]
+        g = torch.tensor([1.0, 10.0, 1.0], dtype=torch.float32, device=self.device)[:, None]
         return {"x": state["x"] * g}
 
 
-def test_nan_guard_geometric_overflow_iteration():
+def test_nan_guard_geometric_overflow_iteration(device):
     fmax = torch.finfo(torch.float32).max
     expected = math.floor(math.log10(fmax)) + 1        # first k with 10^k > float32 max
     assert expected == 39
     with pytest.raises(NonFiniteError) as ei:
-        run(Geometric(), max_iter=1000, tol=1e-6, progress=False)
+        run(Geometric(device), max_iter=1000, tol=1e-6, progress=False)
     err = ei.value
     assert err.iteration == expected
     assert "'x'" in str(err) and "item 1" in str(err)
     assert isinstance(err, TorchsurfError)
 
 
-def test_nan_injected_at_iteration_7_names_packed_item():
+def test_nan_injected_at_iteration_7_names_packed_item(device):
     with pytest.raises(NonFiniteError) as ei:
-        run(PackedQuadratic(nan_at=(7, 2)), max_iter=100, progress=False)
+        run(PackedQuadratic(nan_at=(7, 2), device=device), max_iter=100, progress=False)
     assert ei.value.iteration == 7
     assert "item 2" in str(ei.value) and "'x'" in str(ei.value)
 
 
-def test_nan_in_frozen_item_is_discarded():
+def test_nan_in_frozen_item_is_discarded(device):
     # item 0 freezes at 20; the scheme writes NaN into its rows at 25: not an error, not kept
-    scheme = PackedQuadratic(nan_at=(25, 0))
+    scheme = PackedQuadratic(nan_at=(25, 0), device=device)
     res = run(scheme, max_iter=30, tol=TOL, progress=False)
     assert torch.isfinite(res.state["x"]).all()
-    ref = run(PackedQuadratic(), max_iter=30, tol=TOL, progress=False)
-    assert torch.equal(res.state["x"], ref.state["x"])
+    ref = run(PackedQuadratic(device=device), max_iter=30, tol=TOL, progress=False)
+    assert_same(res.state["x"], ref.state["x"], device)
 
 
-def test_check_finite_off_does_not_raise():
-    scheme = PackedQuadratic(nan_at=(7, 2))
+def test_check_finite_off_does_not_raise(device):
+    scheme = PackedQuadratic(nan_at=(7, 2), device=device)
     res = run(scheme, max_iter=10, progress=False, check_finite=False)
     assert torch.isnan(rows(res.state["x"], scheme.owner, 2)).all()
     assert not res.converged[2]
@@ -452,7 +460,6 @@ def test_checkpoint_write_is_atomic(tmp_path, monkeypatch):
     assert load_checkpoint(path).iteration == 10
 
 
-@pytest.mark.parametrize("device", DEVICES)
 def test_resume_gives_same_result_as_uninterrupted(tmp_path, device):
     full = run(PackedQuadratic(device=device), max_iter=600, tol=TOL, progress=False)
     path = tmp_path / "ckpt.pt"
@@ -469,10 +476,9 @@ def test_resume_gives_same_result_as_uninterrupted(tmp_path, device):
     assert resumed.converged.tolist() == full.converged.tolist()
     for key in full.state:
         assert resumed.state[key].device == full.state[key].device
-        assert torch.equal(resumed.state[key], full.state[key]), key
+        assert_same(resumed.state[key], full.state[key], device)
     for name in ("residuals", "energies", "active"):
-        torch.testing.assert_close(getattr(resumed.history, name), getattr(full.history, name),
-                                   rtol=0, atol=0, equal_nan=True)
+        assert_same(getattr(resumed.history, name), getattr(full.history, name), device)
     assert len(resumed.history.times) == full.iteration
 
     # a Checkpoint object works too, and max_iter counts across the resume
@@ -481,7 +487,8 @@ def test_resume_gives_same_result_as_uninterrupted(tmp_path, device):
     assert short.iteration == 130 and short.stop_reason == "max_iter" and len(short.history) == 130
     assert len(ck.history) == 100 and ck.iteration == 100          # the checkpoint is not mutated
     again = run(PackedQuadratic(device=device), max_iter=600, tol=TOL, progress=False, resume_from=ck)
-    assert torch.equal(again.state["x"], full.state["x"]) and len(again.history) == full.iteration
+    assert_same(again.state["x"], full.state["x"], device)
+    assert len(again.history) == full.iteration
 
 
 def test_resume_rejects_other_scheme(tmp_path):
@@ -498,7 +505,7 @@ def test_resume_rejects_other_scheme(tmp_path):
         load_checkpoint(tmp_path / "junk.pt")
 
 
-def test_image_batch_per_item_state():
+def test_image_batch_per_item_state(device):
     """Images (B, C, H, W) are per-item state: explicit heat flow with kornia's Laplacian filter
     converges per image, and a frozen image keeps the value it froze with."""
     import kornia
@@ -522,11 +529,12 @@ def test_image_batch_per_item_state():
     g = torch.Generator().manual_seed(0)
     smooth = torch.linspace(0, 1, 16, dtype=torch.float64).expand(1, 1, 16, 16).clone()
     rough = torch.rand(1, 1, 16, 16, generator=g, dtype=torch.float64)
-    images = torch.cat([smooth + 0.01 * rough, rough])
+    images = torch.cat([smooth + 0.01 * rough, rough]).to(device)
     res = run(Heat(images, 0.05), max_iter=2000, tol=1e-3, progress=False)  # stable: tau <= 1/8
     assert res.converged.all() and res.iterations[0] != res.iterations[1]
     alone = run(Heat(images[1:], 0.05), max_iter=2000, tol=1e-3, progress=False)
-    assert alone.iterations[0] == res.iterations[1] and torch.equal(alone.state["u"][0], res.state["u"][1])
+    assert alone.iterations[0] == res.iterations[1]
+    assert_same(alone.state["u"][0], res.state["u"][1], device)  # cuDNN may pick another kernel for one image
     u = res.state["u"]
     assert u.shape == images.shape
     assert torch.allclose(u.mean(dim=(1, 2, 3)), images.mean(dim=(1, 2, 3)), atol=1e-9)  # Neumann: mean kept
