@@ -57,7 +57,12 @@ TRANSFORMS = {  # name -> (linear part, translation)
 
 def perturbed(v, scale, seed=1):
     g = torch.Generator().manual_seed(seed)
-    return v + scale * torch.randn(v.shape, generator=g, dtype=v.dtype)
+    return v + scale * torch.randn(v.shape, generator=g, dtype=v.dtype).to(v.device)
+
+
+def on(device, mesh):
+    """A (verts, faces) pair moved to ``device``."""
+    return tuple(t.to(device) for t in mesh)
 
 
 def max_rel(a, b):
@@ -66,12 +71,12 @@ def max_rel(a, b):
 
 # ---- encode / decode exactness ------------------------------------------------------------
 
-def test_laplacian_coordinates_are_row_normalised():
-    m = Meshes(*bumpy_torus())
+def test_laplacian_coordinates_are_row_normalised(device):
+    m = Meshes(*bumpy_torus(), device=device)
     c = laplacian_coordinates(m)
     L = c.operator.to_dense()
-    assert torch.allclose(L.sum(1), torch.zeros(L.shape[0], dtype=L.dtype), atol=1e-13)  # L_w 1 = 0
-    assert torch.equal(L.diagonal(), torch.ones(L.shape[0], dtype=L.dtype))
+    assert torch.allclose(L.sum(1), torch.zeros_like(L[0]), atol=1e-13)  # L_w 1 = 0
+    assert torch.equal(L.diagonal(), torch.ones_like(L[0]))
     assert torch.allclose(c.delta, L @ m.verts_packed(), atol=1e-14)
     assert not bool((L - L.T).abs().max() < 1e-6)  # row normalisation: not symmetric
 
@@ -93,8 +98,8 @@ def test_row_normalize_falls_back_to_uniform_on_non_positive_sums():
     assert torch.allclose(w[origin == 4], 1 / d[4].expand(int(d[4])))
 
 
-def test_ncc_delta_is_normal_for_any_normal_field():
-    v, f = bumpy_torus()
+def test_ncc_delta_is_normal_for_any_normal_field(device):
+    v, f = on(device, bumpy_torus())
     m = Meshes(v, f)
     for normals in (None, torch.nn.functional.normalize(perturbed(vertex_normals(v, f), 0.3), dim=1)):
         c = normal_controlled_coordinates(m, normals)
@@ -105,12 +110,12 @@ def test_ncc_delta_is_normal_for_any_normal_field():
     assert c.signature.abs().max() > 1e-2  # a curved mesh: the coordinates carry information
 
 
-def test_mve_decoder_is_exact_and_delta_is_the_projection_offset():
-    v, f = bumpy_grid()
+def test_mve_decoder_is_exact_and_delta_is_the_projection_offset(device):
+    v, f = on(device, bumpy_grid())
     m = Meshes(v, f)
     enc = mean_value_encoding(m)
     assert torch.equal(enc.interior, ~m.topology.is_boundary_vertex)
-    assert torch.allclose(enc.weights.sum(1), torch.ones(enc.weights.shape[0], dtype=v.dtype), atol=1e-14)
+    assert torch.allclose(enc.weights.sum(1), torch.ones_like(enc.weights[:, 0]), atol=1e-14)
     assert mve_residual(v, enc).abs().max() < 1e-14  # F(V_S) = V_S
     assert torch.equal(mve_decoder(v, enc)[~enc.interior], v[~enc.interior])
     # (1.37): delta_M = sum_j w_ij (|v'_i - v'_j| b_ij + <v_j - v'_j, n_i>) n_i = v_i - v'_i
@@ -130,16 +135,17 @@ def test_mve_decoder_is_exact_and_delta_is_the_projection_offset():
 
 
 @pytest.mark.parametrize("boundary_rows", ["drop", "keep"])
-def test_linear_decoders_round_trip_on_open_and_closed_meshes(boundary_rows):
-    for v, f in (bumpy_grid(), bumpy_torus()):
+def test_linear_decoders_round_trip_on_open_and_closed_meshes(boundary_rows, device):
+    for v, f in (on(device, bumpy_grid()), on(device, bumpy_torus())):
         m = Meshes(v, f)
         fixed = m.topology.is_boundary_vertex.clone()
         fixed[[0, 40, 77]] = True
         lap = decode_laplacian(laplacian_coordinates(m), m, fixed, v, boundary_rows=boundary_rows)
+        assert lap.verts.device == v.device
         assert max_rel(lap.verts, v) < 1e-12 and lap.descriptor_energy.max() < 1e-25
         assert torch.equal(lap.verts[fixed], v[fixed])
     ncc = decode_ncc(normal_controlled_coordinates(m), m, fixed, v)
-    assert max_rel(ncc.verts, v) < 1e-12 and ncc.iterations.tolist() == [1]
+    assert max_rel(ncc.verts, v) < 1e-12 and ncc.iterations.tolist() == [1] and ncc.verts.device == v.device
 
 
 # ---- invariance tables (Fig. 3.2, Fig. 3.3, Props. 3.1.1-3.1.2) -----------------------------
@@ -299,14 +305,14 @@ def test_open_mesh_jacobian_rows_of_boundary_vertices_are_empty():
 
 # ---- Gauss-Newton ---------------------------------------------------------------------------
 
-def test_gauss_newton_from_a_perturbed_start_returns_the_texture():
-    v, f = bumpy_grid()
+def test_gauss_newton_from_a_perturbed_start_returns_the_texture(device):
+    v, f = on(device, bumpy_grid())
     m = Meshes(v, f)
     enc = mean_value_encoding(m)
     fixed = m.topology.is_boundary_vertex
     start = perturbed(v, 0.02)
     exact = decode_mve(enc, m, fixed, v, init=start, jacobian="exact", tol=1e-13)
-    assert max_rel(exact.verts, v) < 1e-9
+    assert exact.verts.device == v.device and max_rel(exact.verts, v) < 1e-9
     assert exact.iterations.item() <= 10
     for jacobian in ("frozen_normal", "block_diagonal"):
         r = decode_mve(enc, m, fixed, v, init=start, jacobian=jacobian)  # thesis tol 1e-4
@@ -316,10 +322,10 @@ def test_gauss_newton_from_a_perturbed_start_returns_the_texture():
         assert bool(r.run.converged.all())
 
 
-def test_pcg_gauss_newton_takes_the_direct_solver_steps():
+def test_pcg_gauss_newton_takes_the_direct_solver_steps(device):
     """gn_solver='pcg' (CG preconditioned by one factorization of the mean-value part) takes
     the direct solver's steps: same iteration count, same vertices to the CG tolerance."""
-    v, f = bumpy_grid()
+    v, f = on(device, bumpy_grid())
     m = Meshes(v, f)
     enc = mean_value_encoding(m)
     fixed = m.topology.is_boundary_vertex
@@ -333,8 +339,8 @@ def test_pcg_gauss_newton_takes_the_direct_solver_steps():
         decode_mve(enc, m, fixed, v, gn_solver="lu")
 
 
-def test_mve_decode_of_a_batch_equals_separate_decodes():
-    meshes = [bumpy_grid(8, seed=0), bumpy_grid(10, seed=3)]
+def test_mve_decode_of_a_batch_equals_separate_decodes(device):
+    meshes = [on(device, bumpy_grid(8, seed=0)), on(device, bumpy_grid(10, seed=3))]
     batch = Meshes([v for v, _ in meshes], [f for _, f in meshes])
     enc = mean_value_encoding(batch)
     fixed = batch.topology.is_boundary_vertex
@@ -350,8 +356,8 @@ def test_mve_decode_of_a_batch_equals_separate_decodes():
 
 # ---- flat texture: GTT-MVE = GTT-NCC (Example 1 analysis) -----------------------------------
 
-def test_flat_texture_mve_decode_equals_ncc_decode():
-    v, f = grid(12, 12, jitter=0.35, seed=2)
+def test_flat_texture_mve_decode_equals_ncc_decode(device):
+    v, f = on(device, grid(12, 12, jitter=0.35, seed=2))
     m = Meshes(v, f)
     ncc, enc = normal_controlled_coordinates(m), mean_value_encoding(m)
     assert ncc.delta[ncc.interior].abs().max() < 1e-15 and enc.cotangents.abs().max() < 1e-15
@@ -366,7 +372,7 @@ def test_flat_texture_mve_decode_equals_ncc_decode():
     fixed = m.topology.is_boundary_vertex
     g = torch.Generator().manual_seed(0)
     interior = torch.nonzero(~fixed).reshape(-1)
-    index = interior[torch.randperm(interior.numel(), generator=g)[:30]]
+    index = interior[torch.randperm(interior.numel(), generator=g).to(device)[:30]]
     cons = SoftConstraints(index, on_cylinder(v[index]) + 0.01, mu=5.0)
     a = decode_ncc(ncc, m, fixed, on_cylinder(v), cons, tol=1e-12)
     for jacobian in ("frozen_normal", "exact"):
@@ -414,9 +420,9 @@ def test_boundary_only_mesh_has_no_mve():
 
 
 @pytest.mark.parametrize("model", ["lap", "ncc", "mve"])
-def test_component_without_anchor_is_a_singular_system(model):
+def test_component_without_anchor_is_a_singular_system(model, device):
     (v0, f0), (v1, f1) = bumpy_grid(6), icosphere(1)
-    batch = Meshes([v0, v1], [f0, f1])
+    batch = Meshes([v0, v1], [f0, f1], device=device)
     fixed = batch.topology.is_boundary_vertex.clone()  # mesh 1 (closed) gets no anchor
     v = batch.verts_packed()
     with pytest.raises(SolverError, match="component 0 of mesh 1"):
@@ -427,7 +433,7 @@ def test_component_without_anchor_is_a_singular_system(model):
         else:
             decode_mve(mean_value_encoding(batch), batch, fixed, v)
     # a soft constraint anchors the linear decoders
-    cons = SoftConstraints(torch.tensor([40]), v[40:41], mu=1.0)
+    cons = SoftConstraints(torch.tensor([40], device=device), v[40:41], mu=1.0)
     r = decode_laplacian(laplacian_coordinates(batch), batch, fixed, v, cons)
     assert max_rel(r.verts, v) < 1e-10
 
@@ -496,10 +502,10 @@ def test_mismatched_inputs_raise_input_error(case):
             decode_mve(enc, m, fixed, v, init=v[:, :2])
 
 
-def test_gram_is_sorted_and_exact():
+def test_gram_is_sorted_and_exact(device):
     g = torch.Generator().manual_seed(0)
     i = torch.randint(0, 40, (2, 200), generator=g)
-    A = torch.sparse_coo_tensor(i, torch.randn(200, generator=g, dtype=torch.float64), (40, 40)).coalesce()
+    A = torch.sparse_coo_tensor(i, torch.randn(200, generator=g, dtype=torch.float64), (40, 40)).coalesce().to(device)
     H = gram(A)
     key = H.indices()[0] * 40 + H.indices()[1]
     assert bool((key[1:] > key[:-1]).all())

@@ -46,6 +46,8 @@ def test_with_verts_shares_topology_and_keeps_grad(device):
     assert m2.topology is t and m2.verts_packed().requires_grad
     with pytest.raises(InputError, match="shape"):
         m.with_verts(v[:-1])
+    with pytest.raises(InputError, match="new vertices are on meta"):
+        m.with_verts(v.detach().to("meta"))
 
 
 def test_trimesh_roundtrip():

@@ -11,7 +11,7 @@ import torch
 
 from ..ops.assembly import vertex_pattern
 from ..ops.geometry import _safe_norm, face_corners, gather_rows
-from ..structures.topology import PREV, Topology
+from ..structures.topology import Topology, prev_corner
 
 #: A row falls back to uniform weights when its sum is ``<= FALLBACK_RTOL * sum_j |w̄_ij|``
 #: (cotangent rows of obtuse fans), or, for signed mean-value weights, when its absolute sum
@@ -92,6 +92,6 @@ def projected_mean_value_weights(verts: torch.Tensor, topo: Topology, normals: t
     tiny = torch.finfo(verts.dtype).tiny  # an edge along the normal: huge but finite weight
     raw = verts.new_zeros(2 * topo.n_edges)
     raw.index_add_(0, topo.halfedge_slot.reshape(-1), (t / la.clamp(min=tiny)).reshape(-1))
-    raw.index_add_(0, (topo.halfedge_slot[:, PREV.to(a.device)] ^ 1).reshape(-1), (t / lb.clamp(min=tiny)).reshape(-1))
+    raw.index_add_(0, (prev_corner(topo.halfedge_slot) ^ 1).reshape(-1), (t / lb.clamp(min=tiny)).reshape(-1))
     return raw
 

@@ -37,9 +37,13 @@ def gram(A: torch.Tensor, At: torch.Tensor | None = None) -> torch.Tensor:
     """(n, n) coalesced COO ``A^T A`` of a coalesced COO ``A`` (m, n); ``At``: its transpose
     when already at hand (e.g. from :class:`Restriction`).
 
-    The COO product returns sorted entries; the CSR product does not sort columns yet flags
-    its COO conversion as coalesced (torch 2.13), which breaks pattern caching.
+    The COO product returns sorted entries on the CPU; the CSR product does not sort columns yet
+    flags its COO conversion as coalesced (torch 2.13), which breaks pattern caching. Off the CPU
+    the product is rebuilt unflagged, so that ``coalesce`` really sorts it.
     """
     A = A.detach()
     At = A.t().coalesce() if At is None else At.detach()
-    return torch.sparse.mm(At, A).coalesce()
+    H = torch.sparse.mm(At, A)
+    if H.device.type != "cpu":
+        H = torch.sparse_coo_tensor(H._indices(), H._values(), H.shape)
+    return H.coalesce()

@@ -12,7 +12,7 @@ import torch
 
 from ..errors import InputError
 from ..structures.meshes import Meshes, check_meshes
-from ..structures.topology import NEXT, PREV, Topology
+from ..structures.topology import Topology, next_corner, prev_corner
 from .cotan import cotangent_kernel
 
 
@@ -56,7 +56,7 @@ def gather_rows(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
 def face_corners(verts: torch.Tensor, faces: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Corner edge vectors: ``a[f,c] = v_{c+1} - v_c`` and ``b[f,c] = v_{c+2} - v_c``, (F, 3, 3)."""
     p = gather_rows(verts, faces)  # (F, 3 corners, 3 xyz)
-    return p[:, NEXT.to(p.device)] - p, p[:, PREV.to(p.device)] - p
+    return next_corner(p) - p, prev_corner(p) - p
 
 
 def face_cross(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import torch
 
 from ..structures.meshes import Meshes, check_meshes
-from ..structures.topology import NEXT, PREV
+from ..structures.topology import next_corner, prev_corner
 from .assembly import divergence_pattern, gradient_pattern
 from .geometry import face_areas, face_normals
 
@@ -18,7 +18,7 @@ from .geometry import face_areas, face_normals
 def gradient_coefficients(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     """(F, 3 corners, 3 xyz) hat-function gradients ``N x e_c / (2A)``; zero on zero-area faces."""
     p = verts[faces]
-    e = p[:, PREV.to(p.device)] - p[:, NEXT.to(p.device)]  # edge opposite corner c
+    e = prev_corner(p) - next_corner(p)  # edge opposite corner c
     n = face_normals(verts, faces)
     area = face_areas(verts, faces)
     area = torch.where(area > 0, area, torch.ones_like(area))  # zero-area faces: n = 0, gradient 0

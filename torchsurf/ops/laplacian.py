@@ -14,7 +14,7 @@ import torch
 
 from ..errors import InputError
 from ..structures.meshes import Meshes, check_meshes
-from ..structures.topology import PREV
+from ..structures.topology import prev_corner
 from .assembly import symmetric_vertex_pattern, vertex_pattern
 from .cotan import KINDS, cotan_pass
 from .geometry import _safe_norm, edge_lengths, face_corners, per_mesh_mean
@@ -50,7 +50,7 @@ def mean_value_halfedge_weights(meshes: Meshes) -> torch.Tensor:
     ok = den > 0
     half_tan = torch.where(ok, _safe_norm(torch.linalg.cross(a, b, dim=-1)) / torch.where(ok, den, 1.0), 0.0)
     slot_ij = topo.halfedge_slot  # corner c -> c+1 is edge a
-    slot_ik = topo.halfedge_slot[:, PREV.to(a.device)] ^ 1  # reverse of (c+2 -> c) is edge b
+    slot_ik = prev_corner(topo.halfedge_slot) ^ 1  # reverse of (c+2 -> c) is edge b
     w = a.new_zeros(2 * topo.n_edges)
     # zero-length edges only occur on (allowed) degenerate faces: their weight is dropped
     w.index_add_(0, slot_ij.reshape(-1), (half_tan / torch.where(la > 0, la, 1.0)).reshape(-1))

@@ -216,6 +216,9 @@ class Meshes:
         """Same topology (shared cache), new packed positions (sum V, 3); keeps autograd."""
         if verts.shape != self._verts.shape:
             raise InputError(f"new vertices must have shape {tuple(self._verts.shape)}, got {tuple(verts.shape)}")
+        if verts.device != self.device:
+            raise InputError(f"new vertices are on {verts.device} but the batch is on {self.device}; "
+                             "move the batch with meshes.to(device)")
         return Meshes._from_packed(verts, self._faces, self.vertex_ptr, self.face_ptr, self.topology, self.allow)
 
     def to(self, device=None, dtype: torch.dtype | None = None) -> "Meshes":

@@ -19,8 +19,16 @@ from functools import cached_property
 import numpy as np
 import torch
 
-NEXT = torch.tensor([1, 2, 0])
-PREV = torch.tensor([2, 0, 1])
+
+def next_corner(x: torch.Tensor) -> torch.Tensor:
+    """``x[:, (c + 1) % 3]`` for per-corner data ``x`` (F, 3, ...): a roll on ``x``'s device
+    (an index tensor would be copied from the host on every call)."""
+    return x.roll(-1, 1)
+
+
+def prev_corner(x: torch.Tensor) -> torch.Tensor:
+    """``x[:, (c + 2) % 3]`` for per-corner data ``x`` (F, 3, ...)."""
+    return x.roll(1, 1)
 
 
 class Topology:
@@ -48,8 +56,8 @@ class Topology:
         """One stable sort of the 3F corner-edge keys gives edges, inverse, counts and the
         corner order grouped by edge (lower face first), from which ``edge_faces`` follows."""
         f = self.faces
-        i = f[:, NEXT.to(f.device)]  # (F,3): ends of the edge opposite corner c
-        j = f[:, PREV.to(f.device)]
+        i = next_corner(f)  # (F,3): ends of the edge opposite corner c
+        j = prev_corner(f)
         key = (torch.minimum(i, j) * self.n_verts + torch.maximum(i, j)).reshape(-1)
         sorted_key, order = torch.sort(key, stable=True)
         first = torch.ones_like(sorted_key, dtype=torch.bool)
@@ -121,11 +129,8 @@ class Topology:
 
         That half-edge is opposite corner ``c+2``; see the module conventions.
         """
-        f = self.faces
-        prev = PREV.to(f.device)
-        e = self.face_edges[:, prev]  # edge opposite corner c+2 = (c, c+1)
-        origin = f
-        return 2 * e + (origin != self.edges[e, 0]).long()
+        e = prev_corner(self.face_edges)  # edge opposite corner c+2 = (c, c+1)
+        return 2 * e + (self.faces != self.edges[e, 0]).long()
 
     # ---- vertices ------------------------------------------------------------------------
     @cached_property
@@ -169,8 +174,8 @@ class Topology:
         dev = f.device
         n, nc = self.n_verts, f.numel()
         vi = f.reshape(-1)
-        vj = f[:, NEXT.to(dev)].reshape(-1)
-        vk = f[:, PREV.to(dev)].reshape(-1)
+        vj = next_corner(f).reshape(-1)
+        vk = prev_corner(f).reshape(-1)
         key_j = vi * n + vj
         order = torch.argsort(key_j)
         sorted_key = key_j[order]
@@ -264,7 +269,7 @@ class Topology:
         slot = self.halfedge_slot.reshape(-1)
         boundary = self.is_boundary_edge[slot // 2]
         origin = f.reshape(-1)[boundary].cpu().numpy()
-        target = f[:, NEXT.to(f.device)].reshape(-1)[boundary].cpu().numpy()
+        target = next_corner(f).reshape(-1)[boundary].cpu().numpy()
         nxt = dict(zip(origin.tolist(), target.tolist()))
         loops, seen = [], set()
         for start in sorted(nxt):
