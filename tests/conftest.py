@@ -15,24 +15,27 @@ DEVICES = ("cpu", "cuda")
 
 def pytest_addoption(parser):
     parser.addoption("--device", choices=(*DEVICES, "all"), default="all",
-                     help="devices for the tests that take the `device` fixture (default: all available)")
+                     help="devices of the tests that take `device` or `accelerator` (default: all available)")
 
 
 def pytest_generate_tests(metafunc):
-    """Run every test that takes ``device`` once per device chosen by ``--device``; a chosen
-    device that is not available gives a skipped test, not an error."""
-    if "device" not in metafunc.fixturenames:
-        return
+    """Run every test that takes ``device`` once per device chosen by ``--device``, and every test
+    that takes ``accelerator`` (a CPU-parity check) once per chosen device other than the CPU. A
+    chosen device that is not available gives a skipped test, not an error."""
     chosen = metafunc.config.getoption("device")
-    params = []
-    for name in DEVICES if chosen == "all" else (chosen,):
-        if name == "cuda" and not torch.cuda.is_available():
-            if chosen == "all":
-                continue
-            params.append(pytest.param(name, id=name, marks=pytest.mark.skip(reason="CUDA is not available")))
-        else:
-            params.append(pytest.param(name, id=name))
-    metafunc.parametrize("device", params)
+    for fixture, names in (("device", DEVICES), ("accelerator", DEVICES[1:])):
+        if fixture not in metafunc.fixturenames:
+            continue
+        params = []
+        for name in names if chosen == "all" else [n for n in names if n == chosen]:
+            if name != "cuda" or torch.cuda.is_available():
+                params.append(pytest.param(name, id=name))
+            elif chosen == "cuda" or fixture == "accelerator":  # asked for, or nothing else to run
+                params.append(pytest.param(name, id=name, marks=pytest.mark.skip(reason="CUDA is not available")))
+        if not params:  # --device cpu: nothing to compare the CPU with
+            params = [pytest.param(None, id="none", marks=pytest.mark.skip(reason="--device cpu"))]
+        metafunc.parametrize(fixture, params)
+
 
 DATA = Path(os.environ.get("TORCHSURF_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 MESH_DIR = DATA / "meshes"
