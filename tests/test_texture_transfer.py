@@ -20,10 +20,12 @@ def translated_texture(result) -> torch.Tensor:
 
 
 @pytest.mark.parametrize("model", MODELS)
-def test_flat_plane_reproduces_plane_and_heights(model):
+def test_flat_plane_reproduces_plane_and_heights(model, device):
     base, mask, tex = plane_case()
+    base = base.to(device)  # set-up on the host, encode and decode on the base's device
     r = transfer(base, mask, tex, model=model, rate=100, start_offset=0, **({} if model == "lap" else {"tol": 1e-12}))
-    exact = translated_texture(r)
+    assert r.texture_verts.device == r.mesh.device == base.device
+    exact = translated_texture(r).to(device)
     assert (r.texture_verts - exact).abs().max() < 1e-8
     assert math.isclose(float(r.texture_verts[:, 2].max()), 0.75, rel_tol=1e-8)  # amplitude 3, scale 1/4
     out = r.mesh  # validated on construction: manifold, oriented

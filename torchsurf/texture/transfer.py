@@ -5,6 +5,10 @@ The descriptors of the scaled texture ``M_S`` are computed once (step 7) and dec
 (step 8): GTT-LAP one linear least-squares solve (3.9), GTT-NCC the least-squares solve with
 the normal update (3.10), GTT-MVE Gauss-Newton with Armijo backtracking (3.11). The result is
 assembled into ``M_T`` (step 9).
+
+Devices: the set-up (region, boundary refinement, disk maps, constraint draw, assembly) is
+combinatorial and runs once on the host; encode and decode run on the base mesh's device, and the
+result comes back there.
 """
 
 from __future__ import annotations
@@ -34,8 +38,9 @@ class TransferResult:
     """Output of :func:`transfer`.
 
     Attributes:
-        mesh: ``M_T`` (batch of one, float64, CPU); index maps in ``setup.assembly``.
-        texture_verts: (n_S, 3) solved texture positions ``V*`` (``b_S`` rows on ``b_P``).
+        mesh: ``M_T`` (batch of one, float64, on the base's device); index maps in ``setup.assembly``.
+        texture_verts: (n_S, 3) solved texture positions ``V*`` (``b_S`` rows on ``b_P``), on the
+            base's device.
         setup: the prepared problem (region, scale, bijection, parametrisations, constraints).
         decode: the decoder's ``DecodeResult`` (``.run`` holds the loop's history for NCC / MVE).
         timings: seconds per stage (``region``, ``boundary``, ``parametrize``, ``constraints``,
@@ -88,9 +93,10 @@ def _soft(setup: TransferSetup, mu: float) -> SoftConstraints | None:
     return SoftConstraints(c.texture_vertex, c.targets, mu) if c.texture_vertex.numel() else None
 
 
-def _decode(setup: TransferSetup, params: TransferParams, progress: bool, timings: dict):
-    """Encode ``M_S`` (step 7) and decode (step 8) with the model of ``params``."""
-    mesh_s = setup.texture.meshes()
+def _decode(setup: TransferSetup, params: TransferParams, progress: bool, timings: dict, device: torch.device):
+    """Encode ``M_S`` (step 7) and decode (step 8) with the model of ``params``, on ``device``
+    (the decoders move the fixed data and constraints to the mesh's device)."""
+    mesh_s = setup.texture.meshes().to(device)
     fixed, fixed_pos = setup.fixed, setup.fixed_positions
     soft = _soft(setup, params.mu)
     t0 = time.perf_counter()
@@ -123,9 +129,10 @@ def run_transfer(base: Meshes, region, texture, params: TransferParams, progress
     setup = prepare_transfer(base, region, texture, params)
     timings = dict(setup.timings)
     t_decode = time.perf_counter()
-    result = _decode(setup, params, progress, timings)
+    result = _decode(setup, params, progress, timings, base.device)
     timings["solve"] = time.perf_counter() - t_decode - timings["encode"]
-    verts = torch.where(setup.fixed[:, None], setup.fixed_positions, result.verts.detach().to(setup.fixed_positions))
+    fixed, fixed_positions = setup.fixed.to(base.device), setup.fixed_positions.to(base.device)
+    verts = torch.where(fixed[:, None], fixed_positions, result.verts.detach().to(fixed_positions))
     t1 = time.perf_counter()
     mesh = Meshes(setup.assembly.verts(verts), setup.assembly.faces, allow=("degenerate_faces",))
     timings["assemble"] += time.perf_counter() - t1
