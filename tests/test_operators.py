@@ -307,6 +307,8 @@ def test_bad_operator_inputs_are_typed_errors(device):
         face_areas(v, f.double())
     with pytest.raises(InputError, match=r"vertex_normals: faces index vertices outside \[0, 42\)"):
         vertex_normals(v, f + 1)
+    with pytest.raises(InputError, match="face_normals: verts on .* but faces on meta"):
+        face_normals(v, f.to("meta"))
 
 
 @pytest.mark.parametrize("weights", WEIGHTS)

@@ -18,7 +18,7 @@ from .cotan import cotangent_kernel
 
 def check_verts_faces(verts, faces, where: str) -> None:
     """Raise :class:`InputError` unless ``verts`` is (V, 3) floating and ``faces`` (F, 3) integer
-    indices into it (one min/max pass over the faces)."""
+    indices into it on the same device (one min/max pass over the faces, one host sync)."""
     if not isinstance(verts, torch.Tensor) or verts.ndim != 2 or verts.shape[1] != 3 or not verts.is_floating_point():
         raise InputError(f"{where}: verts must be a floating (V, 3) tensor, got "
                          f"{tuple(verts.shape) if isinstance(verts, torch.Tensor) else type(verts).__name__}")
@@ -26,10 +26,12 @@ def check_verts_faces(verts, faces, where: str) -> None:
             or faces.is_floating_point() or faces.dtype == torch.bool:
         raise InputError(f"{where}: faces must be an integer (F, 3) tensor, got "
                          f"{tuple(faces.shape) if isinstance(faces, torch.Tensor) else type(faces).__name__}")
-    if faces.numel() and (int(faces.min()) < 0 or int(faces.max()) >= verts.shape[0]):
-        raise InputError(f"{where}: faces index vertices outside [0, {verts.shape[0]})")
     if faces.device != verts.device:
         raise InputError(f"{where}: verts on {verts.device} but faces on {faces.device}")
+    if faces.numel():
+        lo, hi = torch.stack(torch.aminmax(faces)).tolist()
+        if lo < 0 or hi >= verts.shape[0]:
+            raise InputError(f"{where}: faces index vertices outside [0, {verts.shape[0]})")
 
 
 def _safe_norm(x: torch.Tensor, dim: int = -1, keepdim: bool = False) -> torch.Tensor:

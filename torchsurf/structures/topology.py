@@ -1,7 +1,8 @@
 """Combinatorial topology of a packed triangle-mesh batch.
 
 Everything here depends on the faces only, is computed once with vectorised torch ops on the
-faces' device, and is cached by :class:`Topology`. Indices are *packed* (global over the batch):
+faces' device, and is cached by :class:`Topology`; two set-up steps go through the host, once
+per topology: the connected components (scipy) and the ordering of the boundary loops. Indices are *packed* (global over the batch):
 mesh ``b`` owns vertices ``vertex_ptr[b]:vertex_ptr[b+1]``, so every per-element array below is
 automatically grouped by mesh and every operator built from it is block-diagonal.
 
@@ -147,7 +148,8 @@ class Topology:
 
     @cached_property
     def components(self) -> torch.Tensor:
-        """(V,) long: connected-component label (global over the batch, ordered by mesh)."""
+        """(V,) long: connected-component label (global over the batch, ordered by mesh); labelled
+        on the host by scipy's ``connected_components`` and returned on the faces' device."""
         from scipy.sparse import coo_matrix
         from scipy.sparse.csgraph import connected_components
 
@@ -263,7 +265,8 @@ class Topology:
         """Boundary loops as ordered vertex-index tensors, each following the face orientation
         (the mesh lies to the left when walking the loop on an outward-oriented surface).
 
-        Loops are listed by mesh, then by their smallest vertex. Valid for manifold meshes.
+        Loops are listed by mesh, then by their smallest vertex. Valid for manifold meshes. The
+        walk runs on the host; the loops are on the faces' device.
         """
         f = self.faces
         slot = self.halfedge_slot.reshape(-1)
