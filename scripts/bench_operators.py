@@ -4,7 +4,9 @@
    (``cotmatrix`` + ``massmatrix``); target: torchsurf <= 0.5x libigl's time;
 2. 16 meshes in one batched call vs 16 separate calls (target <= 0.5x), for several sizes;
 3. the sparse (n x 3) product vs scipy's CSR product (target: no slower), with GB/s next to a
-   measured memory-copy bandwidth.
+   measured memory-copy bandwidth;
+4. with a GPU: assembly, the (n x 3) product and a 3-column CG solve on CUDA vs the same calls on
+   the CPU (no target: a record of what the device gives).
 
 Times are medians over repeats; torch runs with ``--threads`` intra-op threads (default 1,
 like libigl and scipy). Usage: ``python scripts/bench_operators.py [--quick] [--threads N]``.
@@ -18,7 +20,7 @@ import numpy as np
 import torch
 from benchkit import parse_args
 
-from torchsurf.linalg import SparseMatrix, to_scipy
+from torchsurf.linalg import SparseMatrix, add_diagonal, cg, to_scipy
 from torchsurf.ops import cotmatrix, stiffness_and_mass, vertex_areas
 from torchsurf.structures import Meshes, icosphere, torus
 
@@ -101,6 +103,28 @@ def bench_product(n: int, repeats: int, bandwidth: float) -> None:
     print(f"    ratio torchsurf / scipy {ours / ref:.2f}x (target <= 1.0x)")
 
 
+def bench_device(n: int, repeats: int, device: str) -> None:
+    v, f = torus(n, n, 1.0, 0.35)
+    x = torch.randn(v.shape[0], 3, dtype=torch.float64)
+    name = torch.cuda.get_device_name(0) if device == "cuda" else device
+    print(f"\n[4] {name} vs CPU ({torch.get_num_threads()} thread(s)), torus {f.shape[0]:,} faces")
+
+    def timed(m: Meshes) -> dict:
+        xm = x.to(m.device)
+        c, a = stiffness_and_mass(m)
+        mat = SparseMatrix.from_coo(add_diagonal(c, a, 1e-3))  # M + t C, t = 1e-3
+        cases = {"stiffness_and_mass": lambda: stiffness_and_mass(m),
+                 "SparseMatrix (n x 3) product": lambda: mat.matmul(xm),
+                 "cg (M + t C) X = M X0, 3 columns": lambda: cg(mat, a[:, None] * xm, rtol=1e-8)}
+        sync = torch.cuda.synchronize if m.device.type == "cuda" else (lambda: None)
+        return {k: median_time(lambda fn=fn: (fn(), sync()), repeats) for k, fn in cases.items()}
+
+    cpu = Meshes(v, f, validate=False)
+    on_cpu, on_device = timed(cpu), timed(cpu.to(device))
+    for k, t in on_device.items():
+        print(f"    {k:34s} {device} {t * 1e3:8.2f} ms, CPU {on_cpu[k] * 1e3:8.2f} ms, ratio {t / on_cpu[k]:.3f}x")
+
+
 def main() -> None:
     args = parse_args(__doc__)
     n, repeats = (60, 3) if args.quick else (570, 9)
@@ -108,6 +132,10 @@ def main() -> None:
     bench_assembly(n, repeats)
     bench_batching([1, 2] if args.quick else [2, 3, 5], repeats)
     bench_product(n, repeats * 3, bandwidth)
+    if torch.cuda.is_available():
+        bench_device(n, repeats, "cuda")
+    else:
+        print("\n[4] no CUDA device: GPU timings skipped")
 
 
 if __name__ == "__main__":
