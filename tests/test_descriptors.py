@@ -197,15 +197,15 @@ def test_fig_3_3_equivariance(tables, transform, quantity):
         assert gap > 1e-2
 
 
-def test_mve_decoder_is_similarity_equivariant_but_not_under_reflections():
-    v, f = bumpy_torus()
+def test_mve_decoder_is_similarity_equivariant_but_not_under_reflections(device):
+    v, f = on(device, bumpy_torus())
     enc = mean_value_encoding(Meshes(v, f))
     x = perturbed(v, 0.03)  # any configuration, not only the source
     for s, A, t in ((S, R, T), (0.4, rotation([0, 0, 1], 2.0), -T)):
-        g = s * A
+        g, t = (s * A).to(device), t.to(device)
         assert max_rel(mve_decoder(x @ g.T + t, enc), mve_decoder(x, enc) @ g.T + t) < 1e-12
         assert max_rel(mve_residual(x @ g.T + t, enc), mve_residual(x, enc) @ g.T) < 1e-11
-    Q = R @ torch.diag(torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64))  # det -1: flips every ring normal
+    Q = (R @ torch.diag(torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64))).to(device)  # det -1: flips every ring normal
     assert max_rel(mve_decoder(x @ Q.T, enc), mve_decoder(x, enc) @ Q.T) > 1e-3
 
 
@@ -223,14 +223,14 @@ def test_mve_zero_set_is_closed_under_similarities_and_lap_ncc_are_not():
     assert (ncc.operator.to_dense() @ moved - ncc.delta).abs().max() > 1e-2
 
 
-def test_fig_3_4_similarity_placed_texture():
+def test_fig_3_4_similarity_placed_texture(device):
     """A relief texture whose boundary is moved by a rotation + scaling: MVE decodes the
     transformed texture; LAP does not, NCC's normal update repairs the rotation only."""
-    v, f = bumpy_grid(12)
+    v, f = on(device, bumpy_grid(12))
     m = Meshes(v, f)
     fixed = m.topology.is_boundary_vertex
     for s in (1.0, 1.5):
-        target = s * v @ R.T + T
+        target = s * v @ R.T.to(device) + T.to(device)
         mve = decode_mve(mean_value_encoding(m), m, fixed, target, tol=1e-12)
         assert max_rel(mve.verts, target) < 1e-12
         assert max_rel(decode_laplacian(laplacian_coordinates(m), m, fixed, target).verts, target) > 1e-2
@@ -295,8 +295,8 @@ def test_jacobian_structure_prop_3_3_1(jac_setup, kind):
         assert torch.equal(D, full * same_coord)
 
 
-def test_open_mesh_jacobian_rows_of_boundary_vertices_are_empty():
-    v, f = bumpy_grid(6)
+def test_open_mesh_jacobian_rows_of_boundary_vertices_are_empty(device):
+    v, f = on(device, bumpy_grid(6))
     enc = mean_value_encoding(Meshes(v, f))
     rows = mve_jacobian(v, enc).indices()[0] // 3
     assert not bool(enc.interior[rows].logical_not().any())
@@ -384,15 +384,15 @@ def test_flat_texture_mve_decode_equals_ncc_decode(device):
 
 # ---- penalty convention (§4.2) --------------------------------------------------------------
 
-def test_penalty_convention_is_half_mu_and_lambda_maps_per_model():
+def test_penalty_convention_is_half_mu_and_lambda_maps_per_model(device):
     assert SoftConstraints.from_lambda(torch.tensor([0]), torch.zeros(1, 3), 10.0, "lap").mu == 100.0
     assert SoftConstraints.from_lambda(torch.tensor([0]), torch.zeros(1, 3), 10.0, "ncc").mu == 100.0
     assert SoftConstraints.from_lambda(torch.tensor([0]), torch.zeros(1, 3), 1.0, "mve").mu == 2.0
-    v, f = bumpy_grid()
+    v, f = on(device, bumpy_grid())
     m = Meshes(v, f)
     fixed = m.topology.is_boundary_vertex
-    index = torch.tensor([23, 45, 56, 67])
-    cons = SoftConstraints(index, v[index] + torch.tensor([0.0, 0.0, 0.1], dtype=torch.float64), mu=3.0)
+    index = torch.tensor([23, 45, 56, 67], device=device)
+    cons = SoftConstraints(index, v[index] + torch.tensor([0.0, 0.0, 0.1], dtype=torch.float64, device=device), mu=3.0)
     lap = laplacian_coordinates(m)
     r = decode_laplacian(lap, m, fixed, v, cons)
     assert r.mu == 3.0
@@ -402,7 +402,7 @@ def test_penalty_convention_is_half_mu_and_lambda_maps_per_model():
     (grad,) = torch.autograd.grad(energy, x)
     assert grad[~fixed].abs().max() < 1e-12  # stationary for exactly this objective
     assert torch.allclose(r.penalty, 1.5 * (r.verts[index] - cons.targets).square().sum()[None])
-    assert torch.allclose(r.energies[0], r.descriptor_energy + r.penalty)
+    assert torch.allclose(r.energies[0], (r.descriptor_energy + r.penalty).cpu())  # the history is on the host
     enc = mean_value_encoding(m)
     mve = decode_mve(enc, m, fixed, v, cons, jacobian="exact", tol=1e-14)
     x = mve.verts.clone().requires_grad_(True)
@@ -438,11 +438,11 @@ def test_component_without_anchor_is_a_singular_system(model, device):
     assert max_rel(r.verts, v) < 1e-10
 
 
-def test_mve_needs_three_non_collinear_anchors():
-    v, f = icosphere(1)
+def test_mve_needs_three_non_collinear_anchors(device):
+    v, f = on(device, icosphere(1))
     m = Meshes(v, f)
     enc = mean_value_encoding(m)
-    fixed = torch.zeros(v.shape[0], dtype=torch.bool)
+    fixed = torch.zeros(v.shape[0], dtype=torch.bool, device=device)
     fixed[[0, 1]] = True
     with pytest.raises(SolverError, match="non-collinear"):
         decode_mve(enc, m, fixed, v)
