@@ -34,7 +34,7 @@ def pytest_generate_tests(metafunc):
                 params.append(pytest.param(name, id=name, marks=pytest.mark.skip(reason="CUDA is not available")))
         if not params:  # --device cpu: nothing to compare the CPU with
             params = [pytest.param(None, id="none", marks=pytest.mark.skip(reason="--device cpu"))]
-        metafunc.parametrize(fixture, params)
+        metafunc.parametrize(fixture, params, scope="module")  # module fixtures may take it too
 
 
 DATA = Path(os.environ.get("TORCHSURF_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))

@@ -169,9 +169,10 @@ EQUIVARIANT = {"delta_L": {"rotation", "scaling"}, "delta_N": {"rotation", "scal
 
 
 @pytest.fixture(scope="module")
-def tables():
-    v, f = bumpy_torus()
-    return v, {name: descriptors(v @ A.T + t, f) for name, (A, t) in TRANSFORMS.items()} | {"id": descriptors(v, f)}
+def tables(device):
+    v, f = on(device, bumpy_torus())
+    return v, ({name: descriptors(v @ A.T.to(device) + t.to(device), f) for name, (A, t) in TRANSFORMS.items()}
+               | {"id": descriptors(v, f)})
 
 
 @pytest.mark.parametrize("transform", list(TRANSFORMS))
@@ -189,7 +190,7 @@ def test_fig_3_2_invariance(tables, transform, quantity):
 @pytest.mark.parametrize("quantity", list(EQUIVARIANT))
 def test_fig_3_3_equivariance(tables, transform, quantity):
     _, d = tables
-    A, t = TRANSFORMS[transform]
+    A, t = (x.to(tables[0].device) for x in TRANSFORMS[transform])
     gap = max_rel(d[transform][quantity], d["id"][quantity] @ A.T + t)
     if transform in EQUIVARIANT[quantity]:
         assert gap < 1e-10
@@ -247,9 +248,9 @@ def test_fig_3_4_similarity_placed_texture(device):
 # ---- MVE Jacobians (§6.3, Prop. 3.3.1) ------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def jac_setup():
+def jac_setup(device):
     """A curved closed mesh's encoding, a configuration away from the source, the valences."""
-    v, f = bumpy_torus()
+    v, f = on(device, bumpy_torus())
     m = Meshes(v, f)
     return mean_value_encoding(m), perturbed(v, 0.03), m.topology.valence
 
@@ -259,7 +260,7 @@ def test_exact_jacobian_equals_central_differences(jac_setup):
     J = mve_jacobian(x, enc, "exact").to_dense()
     h = 1e-6
     flat = x.reshape(-1)
-    steps = h * torch.eye(flat.numel(), dtype=x.dtype)
+    steps = h * torch.eye(flat.numel(), dtype=x.dtype, device=x.device)
     fd = torch.stack([(mve_residual((flat + e).reshape(-1, 3), enc) - mve_residual((flat - e).reshape(-1, 3), enc))
                       .reshape(-1) for e in steps], 1) / (2 * h)
     assert (fd - J).abs().max() < 1e-8 * J.abs().max()
@@ -282,7 +283,7 @@ def test_jacobian_structure_prop_3_3_1(jac_setup, kind):
     J = mve_jacobian(x, enc, kind)
     assert J.is_coalesced() and J.shape == (3 * enc.n_verts,) * 2
     D = J.to_dense()
-    eye = torch.eye(3, dtype=x.dtype)
+    eye = torch.eye(3, dtype=x.dtype, device=x.device)
     for i in range(0, enc.n_verts, 7):
         assert torch.equal(D[3 * i:3 * i + 3, 3 * i:3 * i + 3], eye)  # dr_i/dv_i = I
     nnz_per_row = torch.bincount(J.indices()[0], minlength=3 * enc.n_verts)
@@ -291,7 +292,8 @@ def test_jacobian_structure_prop_3_3_1(jac_setup, kind):
     assert torch.equal(nnz_per_row, bound)  # at most 3|N(i)| + 1, all structural entries kept
     if kind == "block_diagonal":
         full = mve_jacobian(x, enc, "frozen_normal").to_dense()
-        same_coord = (torch.arange(D.shape[0])[:, None] % 3) == (torch.arange(D.shape[0]) % 3)
+        coord = torch.arange(D.shape[0], device=D.device) % 3
+        same_coord = coord[:, None] == coord
         assert torch.equal(D, full * same_coord)
 
 
