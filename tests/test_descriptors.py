@@ -210,15 +210,15 @@ def test_mve_decoder_is_similarity_equivariant_but_not_under_reflections(device)
     assert max_rel(mve_decoder(x @ Q.T, enc), mve_decoder(x, enc) @ Q.T) > 1e-3
 
 
-def test_mve_zero_set_is_closed_under_similarities_and_lap_ncc_are_not():
-    v, f = bumpy_torus()
+def test_mve_zero_set_is_closed_under_similarities_and_lap_ncc_are_not(device):
+    v, f = on(device, bumpy_torus())
     m = Meshes(v, f)
-    moved = S * v @ R.T + T
+    moved = S * v @ R.T.to(device) + T.to(device)
     assert mve_residual(moved, mean_value_encoding(m)).abs().max() < 1e-13
     lap = laplacian_coordinates(m)
     # L_w (sRV + t) - delta_L = (sR - I) delta_L != 0
     gap = lap.operator.to_dense() @ moved - lap.delta
-    assert torch.allclose(gap, lap.delta @ (S * R - torch.eye(3, dtype=torch.float64)).T, atol=1e-13)
+    assert torch.allclose(gap, lap.delta @ (S * R - torch.eye(3, dtype=torch.float64)).T.to(device), atol=1e-13)
     assert gap.abs().max() > 1e-2
     ncc = normal_controlled_coordinates(m)
     assert (ncc.operator.to_dense() @ moved - ncc.delta).abs().max() > 1e-2
@@ -457,8 +457,8 @@ def test_mve_needs_three_non_collinear_anchors(device):
     assert max_rel(decode_mve(enc, m, fixed, v).verts, v) < 1e-12
 
 
-def test_mve_boundary_vertices_must_be_fixed():
-    v, f = bumpy_grid(6)
+def test_mve_boundary_vertices_must_be_fixed(device):
+    v, f = on(device, bumpy_grid(6))
     m = Meshes(v, f)
     fixed = m.topology.is_boundary_vertex.clone()
     fixed[0] = False
@@ -469,8 +469,8 @@ def test_mve_boundary_vertices_must_be_fixed():
 @pytest.mark.parametrize("case", ["fixed_length", "fixed_dtype", "positions_shape", "targets_shape", "index_range",
                                   "mu", "other_mesh", "boundary_rows", "weights", "normals", "decoder_verts",
                                   "jacobian", "init"])
-def test_mismatched_inputs_raise_input_error(case):
-    v, f = bumpy_grid(6)
+def test_mismatched_inputs_raise_input_error(case, device):
+    v, f = on(device, bumpy_grid(6))
     m = Meshes(v, f)
     n = v.shape[0]
     fixed = m.topology.is_boundary_vertex
@@ -489,7 +489,7 @@ def test_mismatched_inputs_raise_input_error(case):
         elif case == "mu":
             decode_laplacian(lap, m, fixed, v, SoftConstraints(torch.tensor([7]), v[:1], -1.0))
         elif case == "other_mesh":
-            decode_laplacian(laplacian_coordinates(Meshes(*bumpy_grid(7))), m, fixed, v)
+            decode_laplacian(laplacian_coordinates(Meshes(*bumpy_grid(7), device=device)), m, fixed, v)
         elif case == "boundary_rows":
             decode_laplacian(lap, m, fixed, v, boundary_rows="none")
         elif case == "weights":
