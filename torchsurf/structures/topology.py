@@ -2,9 +2,10 @@
 
 Everything here depends on the faces only, is computed once with vectorised torch ops on the
 faces' device, and is cached by :class:`Topology`; two set-up steps go through the host, once
-per topology: the connected components (scipy) and the ordering of the boundary loops. Indices are *packed* (global over the batch):
-mesh ``b`` owns vertices ``vertex_ptr[b]:vertex_ptr[b+1]``, so every per-element array below is
-automatically grouped by mesh and every operator built from it is block-diagonal.
+per topology: the connected components (scipy) and the walk along the boundary loops. Indices
+are *packed* (global over the batch): mesh ``b`` owns vertices ``vertex_ptr[b]:vertex_ptr[b+1]``,
+so every per-element array below is automatically grouped by mesh and every operator built from
+it is block-diagonal.
 
 Conventions:
     * corner ``c`` of face ``f`` is ``faces[f, c]``; the edge *opposite* corner ``c`` joins
