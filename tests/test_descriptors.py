@@ -57,7 +57,12 @@ TRANSFORMS = {  # name -> (linear part, translation)
 
 def perturbed(v, scale, seed=1):
     g = torch.Generator().manual_seed(seed)
-    return v + scale * torch.randn(v.shape, generator=g, dtype=v.dtype)
+    return v + scale * torch.randn(v.shape, generator=g, dtype=v.dtype).to(v.device)
+
+
+def on(device, mesh):
+    """A (verts, faces) pair moved to ``device``."""
+    return tuple(t.to(device) for t in mesh)
 
 
 def max_rel(a, b):
@@ -66,12 +71,12 @@ def max_rel(a, b):
 
 # ---- encode / decode exactness ------------------------------------------------------------
 
-def test_laplacian_coordinates_are_row_normalised():
-    m = Meshes(*bumpy_torus())
+def test_laplacian_coordinates_are_row_normalised(device):
+    m = Meshes(*bumpy_torus(), device=device)
     c = laplacian_coordinates(m)
     L = c.operator.to_dense()
-    assert torch.allclose(L.sum(1), torch.zeros(L.shape[0], dtype=L.dtype), atol=1e-13)  # L_w 1 = 0
-    assert torch.equal(L.diagonal(), torch.ones(L.shape[0], dtype=L.dtype))
+    assert torch.allclose(L.sum(1), torch.zeros_like(L[0]), atol=1e-13)  # L_w 1 = 0
+    assert torch.equal(L.diagonal(), torch.ones_like(L[0]))
     assert torch.allclose(c.delta, L @ m.verts_packed(), atol=1e-14)
     assert not bool((L - L.T).abs().max() < 1e-6)  # row normalisation: not symmetric
 
@@ -93,8 +98,8 @@ def test_row_normalize_falls_back_to_uniform_on_non_positive_sums():
     assert torch.allclose(w[origin == 4], 1 / d[4].expand(int(d[4])))
 
 
-def test_ncc_delta_is_normal_for_any_normal_field():
-    v, f = bumpy_torus()
+def test_ncc_delta_is_normal_for_any_normal_field(device):
+    v, f = on(device, bumpy_torus())
     m = Meshes(v, f)
     for normals in (None, torch.nn.functional.normalize(perturbed(vertex_normals(v, f), 0.3), dim=1)):
         c = normal_controlled_coordinates(m, normals)
@@ -105,12 +110,12 @@ def test_ncc_delta_is_normal_for_any_normal_field():
     assert c.signature.abs().max() > 1e-2  # a curved mesh: the coordinates carry information
 
 
-def test_mve_decoder_is_exact_and_delta_is_the_projection_offset():
-    v, f = bumpy_grid()
+def test_mve_decoder_is_exact_and_delta_is_the_projection_offset(device):
+    v, f = on(device, bumpy_grid())
     m = Meshes(v, f)
     enc = mean_value_encoding(m)
     assert torch.equal(enc.interior, ~m.topology.is_boundary_vertex)
-    assert torch.allclose(enc.weights.sum(1), torch.ones(enc.weights.shape[0], dtype=v.dtype), atol=1e-14)
+    assert torch.allclose(enc.weights.sum(1), torch.ones_like(enc.weights[:, 0]), atol=1e-14)
     assert mve_residual(v, enc).abs().max() < 1e-14  # F(V_S) = V_S
     assert torch.equal(mve_decoder(v, enc)[~enc.interior], v[~enc.interior])
     # (1.37): delta_M = sum_j w_ij (|v'_i - v'_j| b_ij + <v_j - v'_j, n_i>) n_i = v_i - v'_i
@@ -130,16 +135,17 @@ def test_mve_decoder_is_exact_and_delta_is_the_projection_offset():
 
 
 @pytest.mark.parametrize("boundary_rows", ["drop", "keep"])
-def test_linear_decoders_round_trip_on_open_and_closed_meshes(boundary_rows):
-    for v, f in (bumpy_grid(), bumpy_torus()):
+def test_linear_decoders_round_trip_on_open_and_closed_meshes(boundary_rows, device):
+    for v, f in (on(device, bumpy_grid()), on(device, bumpy_torus())):
         m = Meshes(v, f)
         fixed = m.topology.is_boundary_vertex.clone()
         fixed[[0, 40, 77]] = True
         lap = decode_laplacian(laplacian_coordinates(m), m, fixed, v, boundary_rows=boundary_rows)
+        assert lap.verts.device == v.device
         assert max_rel(lap.verts, v) < 1e-12 and lap.descriptor_energy.max() < 1e-25
         assert torch.equal(lap.verts[fixed], v[fixed])
     ncc = decode_ncc(normal_controlled_coordinates(m), m, fixed, v)
-    assert max_rel(ncc.verts, v) < 1e-12 and ncc.iterations.tolist() == [1]
+    assert max_rel(ncc.verts, v) < 1e-12 and ncc.iterations.tolist() == [1] and ncc.verts.device == v.device
 
 
 # ---- invariance tables (Fig. 3.2, Fig. 3.3, Props. 3.1.1-3.1.2) -----------------------------
@@ -163,9 +169,10 @@ EQUIVARIANT = {"delta_L": {"rotation", "scaling"}, "delta_N": {"rotation", "scal
 
 
 @pytest.fixture(scope="module")
-def tables():
-    v, f = bumpy_torus()
-    return v, {name: descriptors(v @ A.T + t, f) for name, (A, t) in TRANSFORMS.items()} | {"id": descriptors(v, f)}
+def tables(device):
+    v, f = on(device, bumpy_torus())
+    return v, ({name: descriptors(v @ A.T.to(device) + t.to(device), f) for name, (A, t) in TRANSFORMS.items()}
+               | {"id": descriptors(v, f)})
 
 
 @pytest.mark.parametrize("transform", list(TRANSFORMS))
@@ -183,7 +190,7 @@ def test_fig_3_2_invariance(tables, transform, quantity):
 @pytest.mark.parametrize("quantity", list(EQUIVARIANT))
 def test_fig_3_3_equivariance(tables, transform, quantity):
     _, d = tables
-    A, t = TRANSFORMS[transform]
+    A, t = (x.to(tables[0].device) for x in TRANSFORMS[transform])
     gap = max_rel(d[transform][quantity], d["id"][quantity] @ A.T + t)
     if transform in EQUIVARIANT[quantity]:
         assert gap < 1e-10
@@ -191,40 +198,40 @@ def test_fig_3_3_equivariance(tables, transform, quantity):
         assert gap > 1e-2
 
 
-def test_mve_decoder_is_similarity_equivariant_but_not_under_reflections():
-    v, f = bumpy_torus()
+def test_mve_decoder_is_similarity_equivariant_but_not_under_reflections(device):
+    v, f = on(device, bumpy_torus())
     enc = mean_value_encoding(Meshes(v, f))
     x = perturbed(v, 0.03)  # any configuration, not only the source
     for s, A, t in ((S, R, T), (0.4, rotation([0, 0, 1], 2.0), -T)):
-        g = s * A
+        g, t = (s * A).to(device), t.to(device)
         assert max_rel(mve_decoder(x @ g.T + t, enc), mve_decoder(x, enc) @ g.T + t) < 1e-12
         assert max_rel(mve_residual(x @ g.T + t, enc), mve_residual(x, enc) @ g.T) < 1e-11
-    Q = R @ torch.diag(torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64))  # det -1: flips every ring normal
+    Q = (R @ torch.diag(torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64))).to(device)  # det -1: flips every ring normal
     assert max_rel(mve_decoder(x @ Q.T, enc), mve_decoder(x, enc) @ Q.T) > 1e-3
 
 
-def test_mve_zero_set_is_closed_under_similarities_and_lap_ncc_are_not():
-    v, f = bumpy_torus()
+def test_mve_zero_set_is_closed_under_similarities_and_lap_ncc_are_not(device):
+    v, f = on(device, bumpy_torus())
     m = Meshes(v, f)
-    moved = S * v @ R.T + T
+    moved = S * v @ R.T.to(device) + T.to(device)
     assert mve_residual(moved, mean_value_encoding(m)).abs().max() < 1e-13
     lap = laplacian_coordinates(m)
     # L_w (sRV + t) - delta_L = (sR - I) delta_L != 0
     gap = lap.operator.to_dense() @ moved - lap.delta
-    assert torch.allclose(gap, lap.delta @ (S * R - torch.eye(3, dtype=torch.float64)).T, atol=1e-13)
+    assert torch.allclose(gap, lap.delta @ (S * R - torch.eye(3, dtype=torch.float64)).T.to(device), atol=1e-13)
     assert gap.abs().max() > 1e-2
     ncc = normal_controlled_coordinates(m)
     assert (ncc.operator.to_dense() @ moved - ncc.delta).abs().max() > 1e-2
 
 
-def test_fig_3_4_similarity_placed_texture():
+def test_fig_3_4_similarity_placed_texture(device):
     """A relief texture whose boundary is moved by a rotation + scaling: MVE decodes the
     transformed texture; LAP does not, NCC's normal update repairs the rotation only."""
-    v, f = bumpy_grid(12)
+    v, f = on(device, bumpy_grid(12))
     m = Meshes(v, f)
     fixed = m.topology.is_boundary_vertex
     for s in (1.0, 1.5):
-        target = s * v @ R.T + T
+        target = s * v @ R.T.to(device) + T.to(device)
         mve = decode_mve(mean_value_encoding(m), m, fixed, target, tol=1e-12)
         assert max_rel(mve.verts, target) < 1e-12
         assert max_rel(decode_laplacian(laplacian_coordinates(m), m, fixed, target).verts, target) > 1e-2
@@ -241,9 +248,9 @@ def test_fig_3_4_similarity_placed_texture():
 # ---- MVE Jacobians (§6.3, Prop. 3.3.1) ------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def jac_setup():
+def jac_setup(device):
     """A curved closed mesh's encoding, a configuration away from the source, the valences."""
-    v, f = bumpy_torus()
+    v, f = on(device, bumpy_torus())
     m = Meshes(v, f)
     return mean_value_encoding(m), perturbed(v, 0.03), m.topology.valence
 
@@ -253,7 +260,7 @@ def test_exact_jacobian_equals_central_differences(jac_setup):
     J = mve_jacobian(x, enc, "exact").to_dense()
     h = 1e-6
     flat = x.reshape(-1)
-    steps = h * torch.eye(flat.numel(), dtype=x.dtype)
+    steps = h * torch.eye(flat.numel(), dtype=x.dtype, device=x.device)
     fd = torch.stack([(mve_residual((flat + e).reshape(-1, 3), enc) - mve_residual((flat - e).reshape(-1, 3), enc))
                       .reshape(-1) for e in steps], 1) / (2 * h)
     assert (fd - J).abs().max() < 1e-8 * J.abs().max()
@@ -276,7 +283,7 @@ def test_jacobian_structure_prop_3_3_1(jac_setup, kind):
     J = mve_jacobian(x, enc, kind)
     assert J.is_coalesced() and J.shape == (3 * enc.n_verts,) * 2
     D = J.to_dense()
-    eye = torch.eye(3, dtype=x.dtype)
+    eye = torch.eye(3, dtype=x.dtype, device=x.device)
     for i in range(0, enc.n_verts, 7):
         assert torch.equal(D[3 * i:3 * i + 3, 3 * i:3 * i + 3], eye)  # dr_i/dv_i = I
     nnz_per_row = torch.bincount(J.indices()[0], minlength=3 * enc.n_verts)
@@ -285,12 +292,13 @@ def test_jacobian_structure_prop_3_3_1(jac_setup, kind):
     assert torch.equal(nnz_per_row, bound)  # at most 3|N(i)| + 1, all structural entries kept
     if kind == "block_diagonal":
         full = mve_jacobian(x, enc, "frozen_normal").to_dense()
-        same_coord = (torch.arange(D.shape[0])[:, None] % 3) == (torch.arange(D.shape[0]) % 3)
+        coord = torch.arange(D.shape[0], device=D.device) % 3
+        same_coord = coord[:, None] == coord
         assert torch.equal(D, full * same_coord)
 
 
-def test_open_mesh_jacobian_rows_of_boundary_vertices_are_empty():
-    v, f = bumpy_grid(6)
+def test_open_mesh_jacobian_rows_of_boundary_vertices_are_empty(device):
+    v, f = on(device, bumpy_grid(6))
     enc = mean_value_encoding(Meshes(v, f))
     rows = mve_jacobian(v, enc).indices()[0] // 3
     assert not bool(enc.interior[rows].logical_not().any())
@@ -299,14 +307,14 @@ def test_open_mesh_jacobian_rows_of_boundary_vertices_are_empty():
 
 # ---- Gauss-Newton ---------------------------------------------------------------------------
 
-def test_gauss_newton_from_a_perturbed_start_returns_the_texture():
-    v, f = bumpy_grid()
+def test_gauss_newton_from_a_perturbed_start_returns_the_texture(device):
+    v, f = on(device, bumpy_grid())
     m = Meshes(v, f)
     enc = mean_value_encoding(m)
     fixed = m.topology.is_boundary_vertex
     start = perturbed(v, 0.02)
     exact = decode_mve(enc, m, fixed, v, init=start, jacobian="exact", tol=1e-13)
-    assert max_rel(exact.verts, v) < 1e-9
+    assert exact.verts.device == v.device and max_rel(exact.verts, v) < 1e-9
     assert exact.iterations.item() <= 10
     for jacobian in ("frozen_normal", "block_diagonal"):
         r = decode_mve(enc, m, fixed, v, init=start, jacobian=jacobian)  # thesis tol 1e-4
@@ -316,10 +324,10 @@ def test_gauss_newton_from_a_perturbed_start_returns_the_texture():
         assert bool(r.run.converged.all())
 
 
-def test_pcg_gauss_newton_takes_the_direct_solver_steps():
+def test_pcg_gauss_newton_takes_the_direct_solver_steps(device):
     """gn_solver='pcg' (CG preconditioned by one factorization of the mean-value part) takes
     the direct solver's steps: same iteration count, same vertices to the CG tolerance."""
-    v, f = bumpy_grid()
+    v, f = on(device, bumpy_grid())
     m = Meshes(v, f)
     enc = mean_value_encoding(m)
     fixed = m.topology.is_boundary_vertex
@@ -333,8 +341,8 @@ def test_pcg_gauss_newton_takes_the_direct_solver_steps():
         decode_mve(enc, m, fixed, v, gn_solver="lu")
 
 
-def test_mve_decode_of_a_batch_equals_separate_decodes():
-    meshes = [bumpy_grid(8, seed=0), bumpy_grid(10, seed=3)]
+def test_mve_decode_of_a_batch_equals_separate_decodes(device):
+    meshes = [on(device, bumpy_grid(8, seed=0)), on(device, bumpy_grid(10, seed=3))]
     batch = Meshes([v for v, _ in meshes], [f for _, f in meshes])
     enc = mean_value_encoding(batch)
     fixed = batch.topology.is_boundary_vertex
@@ -350,8 +358,8 @@ def test_mve_decode_of_a_batch_equals_separate_decodes():
 
 # ---- flat texture: GTT-MVE = GTT-NCC (Example 1 analysis) -----------------------------------
 
-def test_flat_texture_mve_decode_equals_ncc_decode():
-    v, f = grid(12, 12, jitter=0.35, seed=2)
+def test_flat_texture_mve_decode_equals_ncc_decode(device):
+    v, f = on(device, grid(12, 12, jitter=0.35, seed=2))
     m = Meshes(v, f)
     ncc, enc = normal_controlled_coordinates(m), mean_value_encoding(m)
     assert ncc.delta[ncc.interior].abs().max() < 1e-15 and enc.cotangents.abs().max() < 1e-15
@@ -366,7 +374,7 @@ def test_flat_texture_mve_decode_equals_ncc_decode():
     fixed = m.topology.is_boundary_vertex
     g = torch.Generator().manual_seed(0)
     interior = torch.nonzero(~fixed).reshape(-1)
-    index = interior[torch.randperm(interior.numel(), generator=g)[:30]]
+    index = interior[torch.randperm(interior.numel(), generator=g).to(device)[:30]]
     cons = SoftConstraints(index, on_cylinder(v[index]) + 0.01, mu=5.0)
     a = decode_ncc(ncc, m, fixed, on_cylinder(v), cons, tol=1e-12)
     for jacobian in ("frozen_normal", "exact"):
@@ -378,15 +386,15 @@ def test_flat_texture_mve_decode_equals_ncc_decode():
 
 # ---- penalty convention (§4.2) --------------------------------------------------------------
 
-def test_penalty_convention_is_half_mu_and_lambda_maps_per_model():
+def test_penalty_convention_is_half_mu_and_lambda_maps_per_model(device):
     assert SoftConstraints.from_lambda(torch.tensor([0]), torch.zeros(1, 3), 10.0, "lap").mu == 100.0
     assert SoftConstraints.from_lambda(torch.tensor([0]), torch.zeros(1, 3), 10.0, "ncc").mu == 100.0
     assert SoftConstraints.from_lambda(torch.tensor([0]), torch.zeros(1, 3), 1.0, "mve").mu == 2.0
-    v, f = bumpy_grid()
+    v, f = on(device, bumpy_grid())
     m = Meshes(v, f)
     fixed = m.topology.is_boundary_vertex
-    index = torch.tensor([23, 45, 56, 67])
-    cons = SoftConstraints(index, v[index] + torch.tensor([0.0, 0.0, 0.1], dtype=torch.float64), mu=3.0)
+    index = torch.tensor([23, 45, 56, 67], device=device)
+    cons = SoftConstraints(index, v[index] + torch.tensor([0.0, 0.0, 0.1], dtype=torch.float64, device=device), mu=3.0)
     lap = laplacian_coordinates(m)
     r = decode_laplacian(lap, m, fixed, v, cons)
     assert r.mu == 3.0
@@ -396,7 +404,7 @@ def test_penalty_convention_is_half_mu_and_lambda_maps_per_model():
     (grad,) = torch.autograd.grad(energy, x)
     assert grad[~fixed].abs().max() < 1e-12  # stationary for exactly this objective
     assert torch.allclose(r.penalty, 1.5 * (r.verts[index] - cons.targets).square().sum()[None])
-    assert torch.allclose(r.energies[0], r.descriptor_energy + r.penalty)
+    assert torch.allclose(r.energies[0], (r.descriptor_energy + r.penalty).cpu())  # the history is on the host
     enc = mean_value_encoding(m)
     mve = decode_mve(enc, m, fixed, v, cons, jacobian="exact", tol=1e-14)
     x = mve.verts.clone().requires_grad_(True)
@@ -414,9 +422,9 @@ def test_boundary_only_mesh_has_no_mve():
 
 
 @pytest.mark.parametrize("model", ["lap", "ncc", "mve"])
-def test_component_without_anchor_is_a_singular_system(model):
+def test_component_without_anchor_is_a_singular_system(model, device):
     (v0, f0), (v1, f1) = bumpy_grid(6), icosphere(1)
-    batch = Meshes([v0, v1], [f0, f1])
+    batch = Meshes([v0, v1], [f0, f1], device=device)
     fixed = batch.topology.is_boundary_vertex.clone()  # mesh 1 (closed) gets no anchor
     v = batch.verts_packed()
     with pytest.raises(SolverError, match="component 0 of mesh 1"):
@@ -427,16 +435,16 @@ def test_component_without_anchor_is_a_singular_system(model):
         else:
             decode_mve(mean_value_encoding(batch), batch, fixed, v)
     # a soft constraint anchors the linear decoders
-    cons = SoftConstraints(torch.tensor([40]), v[40:41], mu=1.0)
+    cons = SoftConstraints(torch.tensor([40], device=device), v[40:41], mu=1.0)
     r = decode_laplacian(laplacian_coordinates(batch), batch, fixed, v, cons)
     assert max_rel(r.verts, v) < 1e-10
 
 
-def test_mve_needs_three_non_collinear_anchors():
-    v, f = icosphere(1)
+def test_mve_needs_three_non_collinear_anchors(device):
+    v, f = on(device, icosphere(1))
     m = Meshes(v, f)
     enc = mean_value_encoding(m)
-    fixed = torch.zeros(v.shape[0], dtype=torch.bool)
+    fixed = torch.zeros(v.shape[0], dtype=torch.bool, device=device)
     fixed[[0, 1]] = True
     with pytest.raises(SolverError, match="non-collinear"):
         decode_mve(enc, m, fixed, v)
@@ -449,8 +457,8 @@ def test_mve_needs_three_non_collinear_anchors():
     assert max_rel(decode_mve(enc, m, fixed, v).verts, v) < 1e-12
 
 
-def test_mve_boundary_vertices_must_be_fixed():
-    v, f = bumpy_grid(6)
+def test_mve_boundary_vertices_must_be_fixed(device):
+    v, f = on(device, bumpy_grid(6))
     m = Meshes(v, f)
     fixed = m.topology.is_boundary_vertex.clone()
     fixed[0] = False
@@ -461,8 +469,8 @@ def test_mve_boundary_vertices_must_be_fixed():
 @pytest.mark.parametrize("case", ["fixed_length", "fixed_dtype", "positions_shape", "targets_shape", "index_range",
                                   "mu", "other_mesh", "boundary_rows", "weights", "normals", "decoder_verts",
                                   "jacobian", "init"])
-def test_mismatched_inputs_raise_input_error(case):
-    v, f = bumpy_grid(6)
+def test_mismatched_inputs_raise_input_error(case, device):
+    v, f = on(device, bumpy_grid(6))
     m = Meshes(v, f)
     n = v.shape[0]
     fixed = m.topology.is_boundary_vertex
@@ -481,7 +489,7 @@ def test_mismatched_inputs_raise_input_error(case):
         elif case == "mu":
             decode_laplacian(lap, m, fixed, v, SoftConstraints(torch.tensor([7]), v[:1], -1.0))
         elif case == "other_mesh":
-            decode_laplacian(laplacian_coordinates(Meshes(*bumpy_grid(7))), m, fixed, v)
+            decode_laplacian(laplacian_coordinates(Meshes(*bumpy_grid(7), device=device)), m, fixed, v)
         elif case == "boundary_rows":
             decode_laplacian(lap, m, fixed, v, boundary_rows="none")
         elif case == "weights":
@@ -496,10 +504,10 @@ def test_mismatched_inputs_raise_input_error(case):
             decode_mve(enc, m, fixed, v, init=v[:, :2])
 
 
-def test_gram_is_sorted_and_exact():
+def test_gram_is_sorted_and_exact(device):
     g = torch.Generator().manual_seed(0)
     i = torch.randint(0, 40, (2, 200), generator=g)
-    A = torch.sparse_coo_tensor(i, torch.randn(200, generator=g, dtype=torch.float64), (40, 40)).coalesce()
+    A = torch.sparse_coo_tensor(i, torch.randn(200, generator=g, dtype=torch.float64), (40, 40)).coalesce().to(device)
     H = gram(A)
     key = H.indices()[0] * 40 + H.indices()[1]
     assert bool((key[1:] > key[:-1]).all())

@@ -1,9 +1,11 @@
 """Combinatorial topology of a packed triangle-mesh batch.
 
 Everything here depends on the faces only, is computed once with vectorised torch ops on the
-faces' device, and is cached by :class:`Topology`. Indices are *packed* (global over the batch):
-mesh ``b`` owns vertices ``vertex_ptr[b]:vertex_ptr[b+1]``, so every per-element array below is
-automatically grouped by mesh and every operator built from it is block-diagonal.
+faces' device, and is cached by :class:`Topology`; two set-up steps go through the host, once
+per topology: the connected components (scipy) and the walk along the boundary loops. Indices
+are *packed* (global over the batch): mesh ``b`` owns vertices ``vertex_ptr[b]:vertex_ptr[b+1]``,
+so every per-element array below is automatically grouped by mesh and every operator built from
+it is block-diagonal.
 
 Conventions:
     * corner ``c`` of face ``f`` is ``faces[f, c]``; the edge *opposite* corner ``c`` joins
@@ -19,8 +21,16 @@ from functools import cached_property
 import numpy as np
 import torch
 
-NEXT = torch.tensor([1, 2, 0])
-PREV = torch.tensor([2, 0, 1])
+
+def next_corner(x: torch.Tensor) -> torch.Tensor:
+    """``x[:, (c + 1) % 3]`` for per-corner data ``x`` (F, 3, ...): a roll on ``x``'s device
+    (an index tensor would be copied from the host on every call)."""
+    return x.roll(-1, 1)
+
+
+def prev_corner(x: torch.Tensor) -> torch.Tensor:
+    """``x[:, (c + 2) % 3]`` for per-corner data ``x`` (F, 3, ...)."""
+    return x.roll(1, 1)
 
 
 class Topology:
@@ -48,8 +58,8 @@ class Topology:
         """One stable sort of the 3F corner-edge keys gives edges, inverse, counts and the
         corner order grouped by edge (lower face first), from which ``edge_faces`` follows."""
         f = self.faces
-        i = f[:, NEXT.to(f.device)]  # (F,3): ends of the edge opposite corner c
-        j = f[:, PREV.to(f.device)]
+        i = next_corner(f)  # (F,3): ends of the edge opposite corner c
+        j = prev_corner(f)
         key = (torch.minimum(i, j) * self.n_verts + torch.maximum(i, j)).reshape(-1)
         sorted_key, order = torch.sort(key, stable=True)
         first = torch.ones_like(sorted_key, dtype=torch.bool)
@@ -121,11 +131,8 @@ class Topology:
 
         That half-edge is opposite corner ``c+2``; see the module conventions.
         """
-        f = self.faces
-        prev = PREV.to(f.device)
-        e = self.face_edges[:, prev]  # edge opposite corner c+2 = (c, c+1)
-        origin = f
-        return 2 * e + (origin != self.edges[e, 0]).long()
+        e = prev_corner(self.face_edges)  # edge opposite corner c+2 = (c, c+1)
+        return 2 * e + (self.faces != self.edges[e, 0]).long()
 
     # ---- vertices ------------------------------------------------------------------------
     @cached_property
@@ -142,7 +149,8 @@ class Topology:
 
     @cached_property
     def components(self) -> torch.Tensor:
-        """(V,) long: connected-component label (global over the batch, ordered by mesh)."""
+        """(V,) long: connected-component label (global over the batch, ordered by mesh); labelled
+        on the host by scipy's ``connected_components`` and returned on the faces' device."""
         from scipy.sparse import coo_matrix
         from scipy.sparse.csgraph import connected_components
 
@@ -169,8 +177,8 @@ class Topology:
         dev = f.device
         n, nc = self.n_verts, f.numel()
         vi = f.reshape(-1)
-        vj = f[:, NEXT.to(dev)].reshape(-1)
-        vk = f[:, PREV.to(dev)].reshape(-1)
+        vj = next_corner(f).reshape(-1)
+        vk = prev_corner(f).reshape(-1)
         key_j = vi * n + vj
         order = torch.argsort(key_j)
         sorted_key = key_j[order]
@@ -258,13 +266,14 @@ class Topology:
         """Boundary loops as ordered vertex-index tensors, each following the face orientation
         (the mesh lies to the left when walking the loop on an outward-oriented surface).
 
-        Loops are listed by mesh, then by their smallest vertex. Valid for manifold meshes.
+        Loops are listed by mesh, then by their smallest vertex. Valid for manifold meshes. The
+        walk runs on the host; the loops are on the faces' device.
         """
         f = self.faces
         slot = self.halfedge_slot.reshape(-1)
         boundary = self.is_boundary_edge[slot // 2]
         origin = f.reshape(-1)[boundary].cpu().numpy()
-        target = f[:, NEXT.to(f.device)].reshape(-1)[boundary].cpu().numpy()
+        target = next_corner(f).reshape(-1)[boundary].cpu().numpy()
         nxt = dict(zip(origin.tolist(), target.tolist()))
         loops, seen = [], set()
         for start in sorted(nxt):
