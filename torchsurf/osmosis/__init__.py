@@ -1,0 +1,66 @@
+"""Osmosis on images (thesis ch. 5-6): linear and non-linear models, explicit and semi-implicit
+schemes, shadow / spot-light removal, compact data representation, MATLAB-compatible SSIM.
+
+Layers: :mod:`.flux` (the edge-flux operator shared by grids and graphs), :mod:`.grid` (the image
+grid as edges, central differences), :mod:`.drift`, :mod:`.linear` / :mod:`.nonlinear` (models),
+:mod:`.schemes` (loop schemes), :mod:`.evolve`, the applications :mod:`.shadow` and
+:mod:`.compact`, :mod:`.ssim`, :mod:`.params`, :mod:`.commands` (CLI).
+"""
+
+from .compact import canny_edges, compact_representation
+from .drift import canonical_theta, edge_drift_mask, pixel_drift
+from .evolve import OsmosisResult, build_model, evolve
+from .flux import EdgeFlux
+from .grid import central_gradient, grid_edges
+from .images import (
+    check_images,
+    positive,
+    quantize,
+    read_image,
+    read_mask,
+    rgb_to_gray,
+    write_image,
+)
+from .linear import LinearOsmosis
+from .masks import thicken
+from .nonlinear import NonlinearOsmosis, diffusivity
+from .params import PRESETS, OsmosisParams, load_params
+from .schemes import ExplicitOsmosis, SemiImplicitOsmosis
+from .shadow import remove_shadow, remove_spotlight
+from .ssim import mse, psnr, ssim, ssim_map
+
+__all__ = [
+    "PRESETS",
+    "EdgeFlux",
+    "ExplicitOsmosis",
+    "LinearOsmosis",
+    "NonlinearOsmosis",
+    "OsmosisParams",
+    "OsmosisResult",
+    "SemiImplicitOsmosis",
+    "build_model",
+    "canny_edges",
+    "canonical_theta",
+    "central_gradient",
+    "check_images",
+    "compact_representation",
+    "diffusivity",
+    "edge_drift_mask",
+    "evolve",
+    "grid_edges",
+    "load_params",
+    "mse",
+    "pixel_drift",
+    "positive",
+    "psnr",
+    "quantize",
+    "read_image",
+    "read_mask",
+    "remove_shadow",
+    "remove_spotlight",
+    "rgb_to_gray",
+    "ssim",
+    "ssim_map",
+    "thicken",
+    "write_image",
+]

@@ -1,0 +1,169 @@
+"""Time stepping of osmosis as :class:`torchsurf.loop.Scheme` s (spec §4.4).
+
+* :class:`ExplicitOsmosis`: ``u^{k+1} = (I + tau A(u^k)) u^k``. Mass and positivity are kept
+  only for ``tau <= 1 / max_i |a_ii(u^k)|`` (Thm 6.2.1); the bound is recomputed every step and
+  a larger ``tau`` raises :class:`~torchsurf.errors.StabilityError`.
+* :class:`SemiImplicitOsmosis`: ``(I - tau A(u^k)) u^{k+1} = u^k``, ``A`` lagged at ``u^k``; one
+  sparse non-symmetric solve per step and channel. ``I - tau A`` is a column diagonally
+  dominant M-matrix, so mass and positivity hold for every ``tau > 0``.
+
+Solvers of the semi-implicit step: ``"direct"`` (default) -- SuperLU through scipy on the CPU
+(``torch.sparse.spsolve`` has no CPU kernel), with the minimum-degree ordering of ``A + A^T``
+(40 % less fill than COLAMD on the 5-point stencil) and diagonal pivots, which Gaussian
+elimination on a column diagonally dominant matrix keeps stable without row exchanges; the
+linear model's constant matrix is factored once per channel. ``"bicgstab"`` -- torch BiCGStab
+(:func:`torchsurf.linalg.bicgstab`, Jacobi, warm start from ``u^k``) on the block-diagonal
+system of all channels, device-native but slow or non-convergent for the strongly varying
+``g`` of the non-linear model, and only as mass-conserving as its tolerance (spec §6.5).
+
+Stopping rules (the per-item residual the loop compares with ``tol``): ``"steps"`` (a fixed
+number of steps, ``T / tau + 1`` as the authors' ``t = 0:tau:T``), ``"mse"`` (MSE of
+``u - offset`` against a ground truth), ``"change"`` (mean absolute change
+``sum |u^{k+1} - u^k| / (C H W)``, the authors' "relative change"), ``"relative"``
+(``||u^{k+1} - u^k|| / ||u^k||``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse.linalg
+import torch
+from torch import Tensor
+
+from ..errors import InputError, StabilityError
+from ..linalg import add_diagonal, bicgstab, to_scipy
+from ..loop import Scheme, relative_change
+from .images import check_images
+
+STOP_RULES = ("steps", "mse", "change", "relative")
+SOLVERS = ("direct", "bicgstab")
+
+
+def lu_factor(M: Tensor):
+    """SuperLU factorization of a column diagonally dominant sparse COO ``M (n, n)`` (module doc)."""
+    return scipy.sparse.linalg.splu(to_scipy(M).tocsc(), permc_spec="MMD_AT_PLUS_A",
+                                    diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+
+
+class _OsmosisScheme(Scheme):
+    """State ``{"u": (B, C, H, W)}``, one item per image; residuals by the stopping rule."""
+
+    main_key = "u"
+
+    def __init__(self, model, u0: Tensor, tau: float, stop: str = "relative", reference: Tensor | None = None,
+                 offset: float = 0.0):
+        u0 = check_images(u0, "u0")
+        if u0.shape != model.v.shape:
+            raise InputError(f"u0 {tuple(u0.shape)} and v {tuple(model.v.shape)} must have one shape")
+        if bool((u0 <= 0).any()):
+            raise InputError(f"u0 must be > 0 (min {float(u0.min()):.3g}); add an offset")
+        if not (isinstance(tau, (int, float)) and tau > 0 and np.isfinite(tau)):
+            raise InputError(f"tau must be a finite number > 0, got {tau!r}")
+        if stop not in STOP_RULES:
+            raise InputError(f"stop must be one of {STOP_RULES}, got {stop!r}")
+        if stop == "mse":
+            if reference is None:
+                raise InputError("stop='mse' needs a ground-truth reference image")
+            reference = check_images(reference, "reference")
+            if reference.shape != u0.shape:
+                raise InputError(f"reference {tuple(reference.shape)} must have the shape of u0 {tuple(u0.shape)}")
+        self.model, self.u0, self.tau, self.stop = model, u0, float(tau), stop
+        self.reference, self.offset = reference, float(offset)
+        self.n_items = u0.shape[0]
+
+    def init(self):
+        return {"u": self.u0.clone()}
+
+    def residuals(self, state, prev):
+        u, old = state["u"], prev["u"]
+        if self.stop == "mse":
+            return (u - self.offset - self.reference).square().mean((1, 2, 3))
+        if self.stop == "change":
+            return (u - old).abs().mean((1, 2, 3))
+        return relative_change(u, old, None, self.n_items)
+
+
+class ExplicitOsmosis(_OsmosisScheme):
+    """Explicit Euler ``u^{k+1} = u^k + tau A(u^k) u^k`` of an osmosis model (module doc).
+
+    Args:
+        model: :class:`~torchsurf.osmosis.LinearOsmosis` or :class:`~torchsurf.osmosis.NonlinearOsmosis`.
+        u0: ``(B, C, H, W)`` initial images, ``> 0``.
+        tau: time step; must not exceed ``1 / max |a_ii(u^k)|`` at any step.
+        stop, reference, offset: stopping rule (module doc), ground truth ``(B, C, H, W)`` in
+            ``[0, 1]`` for ``"mse"``, and the offset removed before comparing with it.
+    """
+
+    def __init__(self, model, u0, tau, stop="relative", reference=None, offset=0.0):
+        super().__init__(model, u0, tau, stop, reference, offset)
+        self.steps_taken = 0  # only names the step in a StabilityError
+
+    def _max_diagonal(self, c: Tensor, theta: Tensor) -> Tensor:
+        return self.model.flux.diagonal(c, theta).abs().flatten(1).amax(1)
+
+    def bound(self, u: Tensor) -> Tensor:
+        """Per-item explicit stability bound ``1 / max_i |a_ii(u)|`` ``(B,)`` at the state ``u``."""
+        return 1.0 / self._max_diagonal(*self.model.coefficients(u))
+
+    def step(self, state, active):
+        u = state["u"]
+        self.steps_taken += 1
+        c, theta = self.model.coefficients(u)
+        a = self._max_diagonal(c, theta)
+        worst = float(a[active].max()) if bool(active.any()) else 0.0
+        if self.tau * worst > 1.0 + 1e-12:
+            raise StabilityError(f"explicit osmosis step {self.steps_taken}: tau = {self.tau:.6g} exceeds the "
+                                 f"stability bound 1/max|a_ii| = {1.0 / worst:.6g}; lower tau or use the "
+                                 "semi-implicit scheme")
+        flat = u.flatten(-2)
+        return {"u": (flat + self.tau * self.model.flux.apply(flat, c, theta)).reshape(u.shape)}
+
+
+class SemiImplicitOsmosis(_OsmosisScheme):
+    """Semi-implicit step ``(I - tau A(u^k)) u^{k+1} = u^k`` of an osmosis model (module doc).
+
+    Args:
+        model, u0, tau, stop, reference, offset: as :class:`ExplicitOsmosis` (any ``tau > 0``).
+        solver: ``"direct"`` or ``"bicgstab"`` (module doc).
+        rtol, maxiter: BiCGStab tolerance and iteration limit.
+    """
+
+    def __init__(self, model, u0, tau, stop="relative", reference=None, offset=0.0, solver: str = "direct",
+                 rtol: float = 1e-10, maxiter: int = 5000):
+        super().__init__(model, u0, tau, stop, reference, offset)
+        if solver not in SOLVERS:
+            raise InputError(f"solver must be one of {SOLVERS}, got {solver!r}")
+        self.solver, self.rtol, self.maxiter = solver, float(rtol), int(maxiter)
+        self._factors: dict[tuple[int, int], object] = {}  # constant model: LU per (image, channel)
+
+    def _system(self, c: Tensor, theta: Tensor) -> Tensor:
+        return add_diagonal(self.model.flux.matrix(c, theta), 1.0, scale=-self.tau)
+
+    def _direct(self, flat: Tensor, c: Tensor, theta: Tensor, items: list[int]) -> Tensor:
+        out = flat.clone()
+        for b in items:
+            for ch in range(flat.shape[1]):
+                lu = self._factors.get((b, ch))
+                if lu is None:
+                    lu = lu_factor(self._system(c[b, ch], theta[b, ch]))
+                    if self.model.constant:
+                        self._factors[(b, ch)] = lu
+                x = lu.solve(flat[b, ch].cpu().numpy())
+                out[b, ch] = torch.from_numpy(x).to(flat.device)
+        return out
+
+    def _krylov(self, flat: Tensor, c: Tensor, theta: Tensor, items: list[int]) -> Tensor:
+        out = flat.clone()
+        rhs = flat[items].reshape(-1)
+        M = self._system(c[items].reshape(-1, c.shape[-1]), theta[items].reshape(-1, c.shape[-1]))
+        x = bicgstab(M, rhs, x0=rhs, rtol=self.rtol, maxiter=self.maxiter, preconditioner="jacobi").solution
+        out[items] = x.reshape(flat[items].shape)
+        return out
+
+    def step(self, state, active):
+        u = state["u"]
+        items = active.nonzero()[:, 0].tolist()
+        c, theta = self.model.coefficients(u)
+        flat = u.flatten(-2)
+        solve = self._direct if self.solver == "direct" else self._krylov
+        return {"u": solve(flat, c, theta, items).reshape(u.shape)}
