@@ -1,7 +1,8 @@
-"""``torchsurf`` command line: mesh info, the demo, restoration and texture transfer.
+"""``torchsurf`` command line: mesh info, the demo, restoration, texture transfer and osmosis.
 
 Commands: ``info`` (mesh report), ``demo`` (the built-in default job), the restoration commands
-``denoise``, ``fill-holes`` and ``complete``, and ``transfer`` (geometric texture transfer).
+``denoise``, ``fill-holes`` and ``complete``, ``transfer`` (geometric texture transfer) and the
+``osmosis`` group (image osmosis).
 Bad input exits with status 2 and a single line on stderr, never a traceback.
 """
 
@@ -60,6 +61,41 @@ def _transfer(args) -> int:
 
     run_command(args)
     return 0
+
+
+def _osmosis(args) -> int:
+    from .osmosis.commands import run_command
+
+    run_command(args)
+    return 0
+
+
+def _add_osmosis(sub) -> None:
+    group = sub.add_parser("osmosis", help="osmosis on images (thesis ch. 5-6): shadow removal, compact data")
+    actions = group.add_subparsers(dest="action", required=True)
+    for name, text in (("remove-shadow", "remove a shadow given its boundary band mask"),
+                       ("remove-spotlight", "remove a spot light given its boundary band mask"),
+                       ("compact", "reconstruct an image from its drift on an edge set")):
+        p = actions.add_parser(name, help=text)
+        p.add_argument("image", help="input image (PNG, JPEG)")
+        if name == "compact":
+            p.add_argument("out", help="output PNG")
+            p.add_argument("--mask", help="edge mask image, black = edges (default: Canny edges)")
+        else:
+            p.add_argument("mask", help="band mask image, black = band around the shadow border")
+            p.add_argument("out", help="output PNG")
+        p.add_argument("--model", choices=("linear", "nonlinear"), help="default: the config's (nonlinear)")
+        p.add_argument("--scheme", choices=("explicit", "semi-implicit"), help="default: the config's")
+        p.add_argument("--config", metavar="FILE", help="preset name or YAML file (default: osmosis "
+                       "preset of the command and model; see configs/osmosis-*.yaml)")
+        p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                       help="override one parameter, e.g. --set thickening=4 (repeatable)")
+        p.add_argument("--reference", metavar="IMAGE", help="ground truth: adds SSIM, MSE, PSNR to the report")
+        p.add_argument("--report", metavar="JSON", help="write parameters, steps, residuals, time and scores")
+        p.add_argument("--render", metavar="PNG", help="write input | mask | result side by side")
+        p.add_argument("--overwrite", action="store_true", help="replace existing outputs (never an input)")
+        p.add_argument("--quiet", action="store_true", help="no progress bar")
+        p.set_defaults(func=_osmosis)
 
 
 def _add_restoration(sub, name: str, help_text: str, preset: str, inputs: tuple[str, ...]):
@@ -123,6 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     gtt.add_argument("--overwrite", action="store_true", help="replace existing outputs (never an input)")
     gtt.add_argument("--quiet", action="store_true", help="no progress bar")
     gtt.set_defaults(func=_transfer)
+    _add_osmosis(sub)
     return parser
 
 

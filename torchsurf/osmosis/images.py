@@ -140,3 +140,12 @@ def write_image(path: str | os.PathLike, x: Tensor) -> None:
     from PIL import Image
 
     Image.fromarray(to_uint8(x)).save(path)
+
+
+def side_by_side(tiles: list[Tensor], gap: int = 4) -> Tensor:
+    """Images ``(1, C, H, W)`` (grey, colour or bool masks) of one height placed left to right
+    on white, as one ``(1, 3, H, W_total)`` colour image."""
+    rgb = [t.to(torch.float64).expand(1, 3, *t.shape[-2:]) for t in tiles]
+    white = torch.ones(1, 3, rgb[0].shape[2], gap, dtype=torch.float64, device=rgb[0].device)
+    parts = [p for t in rgb for p in (t, white)][:-1]
+    return torch.cat(parts, dim=3)

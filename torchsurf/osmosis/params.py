@@ -3,7 +3,10 @@
 
 The defaults are the authors' (spec §5): semi-implicit, ``tau = 1e3``, ``T = 1e4`` (11 steps),
 ``g = 1 / (|s| + 1e-7)``, offset 0.01 for shadow / spot-light removal; compact data uses offset
-1 and per-image ``tau, T, eps`` (the presets take the fry2000 values).
+1 and per-image ``tau, T, eps`` (the presets take the fry2000 values). Its presets grow the edge set
+by 2 pixels (the symmetric ``ones(3)``): with the authors' ``"first"`` edge rule an edge keeps its
+drift only if its upper / left pixel is on the edge set, so a one-sided edge set (Canny marks one
+side of a jump) must cover both sides of the jump.
 """
 
 from __future__ import annotations
@@ -103,8 +106,8 @@ class OsmosisParams:
 PRESETS: dict[str, dict] = {
     "shadow": {"model": "nonlinear", "tau": 1000.0, "T": 10000.0, "eps": 1e-7, "offset": 0.01},
     "shadow-linear": {"model": "linear", "tau": 1000.0, "T": 10000.0, "offset": 0.01},
-    "compact": {"model": "nonlinear", "tau": 10.0, "T": 140.0, "eps": 1e-4, "offset": 1.0, "thickening": 1},
-    "compact-linear": {"model": "linear", "tau": 100.0, "T": 17000.0, "offset": 1.0, "thickening": 1},
+    "compact": {"model": "nonlinear", "tau": 10.0, "T": 140.0, "eps": 1e-4, "offset": 1.0, "thickening": 2},
+    "compact-linear": {"model": "linear", "tau": 100.0, "T": 17000.0, "offset": 1.0, "thickening": 2},
 }
 
 

@@ -1,0 +1,88 @@
+"""The osmosis commands of the CLI: ``osmosis remove-shadow``, ``osmosis remove-spotlight`` and
+``osmosis compact``.
+
+Every output path is checked before any work starts (never an input, never an existing file
+without ``--overwrite``) and written atomically at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+from ..atomic import atomic_path, check_output_paths
+from ..errors import InputError
+from ..restoration.params import parse_assignment
+from .compact import compact_representation
+from .images import (
+    quantize,
+    read_image,
+    read_mask,
+    rgb_to_gray,
+    side_by_side,
+    write_image,
+)
+from .masks import thicken
+from .params import load_params
+from .shadow import remove_shadow
+from .ssim import mse, psnr, ssim
+
+REMOVAL = ("remove-shadow", "remove-spotlight")
+
+
+def _params(args):
+    overrides = dict(parse_assignment(a) for a in args.overrides)
+    for key in ("model", "scheme"):
+        if getattr(args, key):
+            overrides[key] = getattr(args, key)
+    preset = "shadow" if args.action in REMOVAL else "compact"
+    model = args.model or "nonlinear"
+    config = args.config or (preset if model == "nonlinear" else f"{preset}-linear")
+    return load_params(config, overrides), config, overrides
+
+
+def _scores(x, ref) -> dict:
+    return {"ssim": float(ssim(x, ref)[0]), "mse": float(mse(x, ref)[0]), "psnr": float(psnr(x, ref)[0])}
+
+
+def run_command(args) -> None:
+    """Execute a parsed ``osmosis`` command line (``args.action`` names the sub-command)."""
+    inputs = [p for p in (args.image, args.mask, args.reference) if p]
+    paths = check_output_paths([args.out] + [p for p in (args.report, args.render) if p], args.overwrite, inputs)
+    params, config, overrides = _params(args)
+    f = read_image(args.image)
+    removal = args.action in REMOVAL
+    mask = None if args.mask is None else ~read_mask(args.mask)  # black = band / edges in the data
+    if mask is not None and mask.shape[-2:] != f.shape[-2:]:
+        raise InputError(f"{args.mask}: mask is {tuple(mask.shape[-2:])} pixels but {args.image} is "
+                         f"{tuple(f.shape[-2:])}")
+    t0 = time.perf_counter()
+    if removal:
+        result = remove_shadow(f, mask, params, progress=not args.quiet)
+    else:
+        f = rgb_to_gray(f)
+        result = compact_representation(f, mask, params, progress=not args.quiet)
+    seconds = time.perf_counter() - t0
+    out = quantize(result.image)
+    report = {"command": f"osmosis {args.action}", "input": str(args.image), "mask": args.mask,
+              "output": str(args.out), "config": config, "overrides": overrides, **result.report(),
+              "seconds": seconds}
+    ref = f if not removal else None  # compact data is compared with the image it encodes
+    if args.reference:
+        ref = read_image(args.reference) if removal else rgb_to_gray(read_image(args.reference))
+    if ref is not None:
+        report["reference"] = {"result": _scores(out, ref), "input": _scores(f, ref)}
+    with atomic_path(paths[0], overwrite=args.overwrite) as tmp:
+        write_image(tmp, out)
+    if args.report:
+        with atomic_path(args.report, overwrite=args.overwrite) as tmp:
+            tmp.write_text(json.dumps(report, indent=2))
+    if args.render:
+        shown = [] if mask is None else [~thicken(mask, params.thickening)]  # the set actually used
+        tiles = [f] + shown + [out]
+        with atomic_path(args.render, overwrite=args.overwrite) as tmp:
+            write_image(tmp, side_by_side(tiles))
+    if not args.quiet:
+        extra = f", SSIM {report['reference']['result']['ssim']:.4f}" if "reference" in report else ""
+        print(f"osmosis {args.action}: {int(result.run.iterations[0])} steps ({result.run.stop_reason}), "
+              f"{seconds:.1f} s{extra}; wrote {args.out}")
