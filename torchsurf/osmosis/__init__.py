@@ -24,7 +24,7 @@ from .images import (
 from .linear import LinearOsmosis
 from .masks import thicken
 from .nonlinear import NonlinearOsmosis, diffusivity
-from .params import PRESETS, OsmosisParams, load_params
+from .params import PRESETS, OsmosisParams, from_output_name, load_params
 from .schemes import ExplicitOsmosis, SemiImplicitOsmosis
 from .shadow import remove_shadow, remove_spotlight
 from .ssim import mse, psnr, ssim, ssim_map
@@ -47,6 +47,7 @@ __all__ = [
     "diffusivity",
     "edge_drift_mask",
     "evolve",
+    "from_output_name",
     "grid_edges",
     "load_params",
     "mse",

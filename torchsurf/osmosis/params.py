@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -124,3 +125,24 @@ def load_params(source: str | os.PathLike | Mapping | OsmosisParams | None = Non
     """
     base, where = parameter_source("shadow" if source is None else source, OsmosisParams, "osmosis", PRESETS)
     return from_mapping({**base, **(overrides or {})}, where)
+
+
+_NAME = re.compile(r"_edge(?P<edge>-?\d+)_p(?P<p>[\d.]+)_(?P<kind>gSI|linSI)_tau(?P<tau>[\d.e+-]+)"
+                   r"_T(?P<T>[\d.e+-]+)_eps(?P<eps>[\d.e+-]+)\.png$")
+
+
+def from_output_name(filename: str, offset: float) -> OsmosisParams:
+    """The parameters encoded in one of the authors' output names,
+    ``<case>_edge<N>_p<p>_<gSI|linSI>_tau<tau>_T<T>_eps<eps>.png`` (``edge`` = mask thickening,
+    ``gSI`` / ``linSI`` = non-linear / linear semi-implicit), with the data ``offset`` (0.01 for
+    removal, 1 for compact data; not in the name).
+
+    Raises:
+        InputError: the name does not follow that pattern.
+    """
+    m = _NAME.search(filename)
+    if m is None:
+        raise InputError(f"{filename}: not an osmosis output name (<case>_edgeN_pP_gSI|linSI_tauX_TY_epsZ.png)")
+    return OsmosisParams(model="nonlinear" if m["kind"] == "gSI" else "linear", tau=float(m["tau"]),
+                         T=float(m["T"]), eps=float(m["eps"]), p=float(m["p"]), offset=offset,
+                         thickening=int(m["edge"]))
