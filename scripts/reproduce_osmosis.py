@@ -8,9 +8,10 @@ gain ratio ``(SSIM ours - SSIM input) / (SSIM published - SSIM input)`` (accepta
 number of 8-bit values that differ from the published PNG, the thesis's number where the spec maps
 the case to a figure (Figs. 6.7, 6.8, 6.10), and our seconds. Then the Table 6.2 cases (c) and
 (e)-(g) (the mapping to files is the spec's "probable" one) are run to convergence with the
-thesis's stopping rules (MSE against the ground truth below 7e-4 for (c), relative change
-``||u^{k+1}-u^k|| / ||u^k|| <= 1e-3`` for the natural images), our seconds and steps beside the
-thesis's MATLAB seconds (iterations).
+thesis's stopping rules (MSE against the ground truth below 7e-4 for (c), "relative change" 1e-3
+for the natural images, computed as the authors' code does, the mean absolute change
+``sum |u^{k+1} - u^k| / (C H W)``; ``||u^{k+1}-u^k|| / ||u^k||`` stalls near 1.4e-3 under the
+non-linear flow), our seconds and steps beside the thesis's MATLAB seconds (iterations).
 Usage: ``python scripts/reproduce_osmosis.py [--quick | --all 1] [--threads N] [--json FILE]``.
 """
 
@@ -44,9 +45,9 @@ THESIS_SSIM = {("97-4", "nonlinear"): 0.9676, ("100-5", "nonlinear"): 0.9726, ("
                ("fry2000", "linear"): 0.8827, ("fry2000", "nonlinear"): 0.9160}
 #: Table 6.2 (probable files): case -> (column, file, stop rule, tol, {model: (seconds, iterations)})
 TABLE_6_2 = {"(c)": ("17_soft", 4, "mse", 7e-4, {"linear": (11.54, 20), "nonlinear": (1.80, 3)}),
-             "(e)": ("14", 0, "relative", 1e-3, {"linear": (31.63, 9), "nonlinear": (10.37, 3)}),
-             "(f)": ("15", 2, "relative", 1e-3, {"linear": (105.55, 30), "nonlinear": (27.08, 7)}),
-             "(g)": ("image", -1, "relative", 1e-3, {"linear": (19.14, 9), "nonlinear": (8.62, 4)})}
+             "(e)": ("14", 0, "change", 1e-3, {"linear": (31.63, 9), "nonlinear": (10.37, 3)}),
+             "(f)": ("15", 2, "change", 1e-3, {"linear": (105.55, 30), "nonlinear": (27.08, 7)}),
+             "(g)": ("image", -1, "change", 1e-3, {"linear": (19.14, 9), "nonlinear": (8.62, 4)})}
 QUICK = ("17", "17_soft", "44_0", "44_1", "44_2", "svalbard", "5")
 #: the cases of the acceptance lines (``--all 1`` adds 14, 15, 16, 16_soft, desk6_* and image)
 ACCEPTANCE = ("97-4", "100-5", "110-8", "17_soft", "44_0", "44_1", "44_2", "5", "svalbard", "fry2000", "lisa2")

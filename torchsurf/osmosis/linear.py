@@ -12,7 +12,7 @@ import torch
 from torch import Tensor
 
 from ..errors import InputError
-from .drift import canonical_theta, edge_drift_mask
+from .drift import EDGE_RULES, canonical_theta, edge_drift_mask
 from .flux import EdgeFlux
 from .grid import grid_edges
 from .images import check_images, check_mask
@@ -43,6 +43,8 @@ class LinearOsmosis:
             raise InputError(f"guidance image v must be > 0 (min {float(v.min()):.3g}); add an offset")
         if not h > 0:
             raise InputError(f"grid spacing h must be > 0, got {h}")
+        if edge_rule not in EDGE_RULES:
+            raise InputError(f"edge_rule must be one of {EDGE_RULES}, got {edge_rule!r}")
         B, C, H, W = v.shape
         self.v, self.h, self.shape = v, float(h), (B, C, H, W)
         self.active = None if active is None else check_mask(active, v, "active")

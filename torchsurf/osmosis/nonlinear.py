@@ -53,7 +53,8 @@ class NonlinearOsmosis(LinearOsmosis):
             raise InputError(f"eps must be > 0, got {eps}")
         if not 1.0 <= p < 2.0:
             raise InputError(f"p must lie in [1, 2), got {p}")
-        diffusivity(v.new_zeros(1), eps, p, g_form)  # validates g_form
+        if g_form not in G_FORMS:
+            raise InputError(f"g_form must be one of {G_FORMS}, got {g_form!r}")
         self.eps, self.p, self.g_form, self.boundary = float(eps), float(p), g_form, boundary
         self.drift = pixel_drift(self.v, self.active, boundary, self.h)
 
