@@ -7,12 +7,14 @@ output and of the input against the ground truth (compact data: against the grey
 gain ratio ``(SSIM ours - SSIM input) / (SSIM published - SSIM input)`` (acceptance: >= 0.9), the
 number of 8-bit values that differ from the published PNG, the thesis's number where the spec maps
 the case to a figure (Figs. 6.7, 6.8, 6.10), and our seconds. Then the Table 6.2 cases (c) and
-(e)-(g) (the mapping to files is the spec's "probable" one) are run to convergence with the
-thesis's stopping rules (MSE against the ground truth below 7e-4 for (c), "relative change" 1e-3
-for the natural images, computed as the authors' code does, the mean absolute change
-``sum |u^{k+1} - u^k| / (C H W)``; ``||u^{k+1}-u^k|| / ||u^k||`` stalls near 1.4e-3 under the
-non-linear flow), our seconds and steps beside the thesis's MATLAB seconds (iterations).
-Usage: ``python scripts/reproduce_osmosis.py [--quick | --all 1] [--threads N] [--json FILE]``.
+(e)-(g) (the mapping to files is the spec's "probable" one) are run to convergence, at most 101
+steps, with the thesis's rule for real images, "relative change" 1e-3, computed as the authors'
+code does: the mean absolute change ``sum |u^{k+1} - u^k| / (C H W)`` (``||u^{k+1}-u^k|| / ||u^k||``
+stalls near 1.4e-3 under the non-linear flow). The thesis stops (a)-(d) on an MSE tolerance it
+does not give; the authors' default 7e-4 is never reached on 17_soft (MSE of their own outputs:
+5.6e-3 linear, 2.6e-3 non-linear), so (c) uses the same rule. Our seconds and steps are printed
+beside the thesis's MATLAB seconds (iterations).
+Usage: ``python scripts/reproduce_osmosis.py [--quick | --all 1] [--part cases|table|both] [--json FILE]``.
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ THESIS_SSIM = {("97-4", "nonlinear"): 0.9676, ("100-5", "nonlinear"): 0.9726, ("
                ("svalbard", "nonlinear"): 0.9626, ("lisa2", "linear"): 0.9058, ("lisa2", "nonlinear"): 0.9453,
                ("fry2000", "linear"): 0.8827, ("fry2000", "nonlinear"): 0.9160}
 #: Table 6.2 (probable files): case -> (column, file, stop rule, tol, {model: (seconds, iterations)})
-TABLE_6_2 = {"(c)": ("17_soft", 4, "mse", 7e-4, {"linear": (11.54, 20), "nonlinear": (1.80, 3)}),
+TABLE_6_2 = {"(c)": ("17_soft", 4, "change", 1e-3, {"linear": (11.54, 20), "nonlinear": (1.80, 3)}),
              "(e)": ("14", 0, "change", 1e-3, {"linear": (31.63, 9), "nonlinear": (10.37, 3)}),
              "(f)": ("15", 2, "change", 1e-3, {"linear": (105.55, 30), "nonlinear": (27.08, 7)}),
              "(g)": ("image", -1, "change", 1e-3, {"linear": (19.14, 9), "nonlinear": (8.62, 4)})}
@@ -85,11 +87,7 @@ def row(kind, case, params, ours, pub, inp, seconds, steps, diff):
             "seconds": seconds}
 
 
-def main():
-    args = parse_args(__doc__, json=(str, None, "also write the rows as JSON"),
-                      all=(int, 0, "1: every shared case and the Table 6.2 runs, not only the acceptance cases"))
-    root = data_dir() / "osmosis"
-    rows = []
+def cases(root, args, rows):
     print("| task | case | model | SSIM ours | SSIM published | SSIM input | gain ratio | thesis | "
           "8-bit values != published | steps | s |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
@@ -120,6 +118,9 @@ def main():
         ours, pub = quantize(result.image), read_image(out)
         rows.append(row("compact", case, params, float(ssim(ours, v)), float(ssim(pub, v)), None, seconds,
                         int(result.run.iterations[0]), int((levels(ours) != levels(pub)).sum())))
+
+
+def table_6_2(root, args, rows):
     print("\nTable 6.2 cases to convergence (thesis stopping rules; MATLAB seconds on a 2.1 GHz laptop)")
     print("| case | file | model | stop | steps | s | thesis s (iterations) |")
     print("|---|---|---|---|---|---|---|")
@@ -131,7 +132,7 @@ def main():
         ref = read_image(root / "dataset_removal" / "original" / TRUTH[case]) if case in TRUTH else None
         for model in ("linear", "nonlinear"):
             params = from_output_name(f"x_edge{edge}_p1_{'gSI' if model == 'nonlinear' else 'linSI'}"
-                                      f"_tau1000_T1000000_eps1e-07.png", 0.01).replace(stop=stop, tol=tol)
+                                      f"_tau1000_T100000_eps1e-07.png", 0.01).replace(stop=stop, tol=tol)
             t0 = time.perf_counter()
             result = remove_shadow(f, band, params, reference=ref, progress=False)
             seconds = time.perf_counter() - t0
@@ -140,14 +141,26 @@ def main():
                   f"{thesis[model][0]} ({thesis[model][1]}) |", flush=True)
             rows.append({"kind": "table6.2", "case": label, "file": case, "model": model, "steps": steps,
                          "seconds": seconds, "thesis_seconds": thesis[model][0], "thesis_iterations": thesis[model][1]})
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(rows, fh, indent=2)
 
 
 def levels(x):
     """8-bit levels of an image in [0, 1] that was already quantised."""
     return (255 * x).round()
+
+
+def main():
+    args = parse_args(__doc__, json=(str, None, "also write the rows as JSON"),
+                      all=(int, 0, "1: every shared case, not only the acceptance cases"),
+                      part=(str, "both", "'cases' (the SSIM table), 'table' (Table 6.2 timings) or 'both'"))
+    root = data_dir() / "osmosis"
+    rows = []
+    if args.part != "table":
+        cases(root, args, rows)
+    if args.part != "cases":
+        table_6_2(root, args, rows)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(rows, fh, indent=2)
 
 
 if __name__ == "__main__":
