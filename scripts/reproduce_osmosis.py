@@ -14,7 +14,7 @@ stalls near 1.4e-3 under the non-linear flow). The thesis stops (a)-(d) on an MS
 does not give; the authors' default 7e-4 is never reached on 17_soft (MSE of their own outputs:
 5.6e-3 linear, 2.6e-3 non-linear), so (c) uses the same rule. Our seconds and steps are printed
 beside the thesis's MATLAB seconds (iterations).
-Usage: ``python scripts/reproduce_osmosis.py [--quick | --all 1] [--part cases|table|both] [--json FILE]``.
+Usage: ``python scripts/reproduce_osmosis.py [--quick | --all 1 | --cases A,B] [--part cases|table|both] [--json FILE]``.
 """
 
 from __future__ import annotations
@@ -56,6 +56,8 @@ ACCEPTANCE = ("97-4", "100-5", "110-8", "17_soft", "44_0", "44_1", "44_2", "5", 
 
 
 def selected(name, args):
+    if args.cases:
+        return name in args.cases.split(",")
     return name in QUICK if args.quick else (args.all or name in ACCEPTANCE)
 
 
@@ -151,6 +153,7 @@ def levels(x):
 def main():
     args = parse_args(__doc__, json=(str, None, "also write the rows as JSON"),
                       all=(int, 0, "1: every shared case, not only the acceptance cases"),
+                      cases=(str, "", "comma-separated case names (overrides --quick / --all)"),
                       part=(str, "both", "'cases' (the SSIM table), 'table' (Table 6.2 timings) or 'both'"))
     root = data_dir() / "osmosis"
     rows = []
