@@ -320,3 +320,31 @@ def test_presets_match_configs():
         path = configs / f"osmosis-{name}.yaml"
         assert yaml.safe_load(path.read_text()) == values
         assert load_params(path) == load_params(name)
+
+
+class _GraphOsmosis:
+    """Linear graph osmosis (thesis (5.22), w = 1) on the same EdgeFlux and schemes as images."""
+
+    constant = True
+
+    def __init__(self, v, edges):
+        self.v, self.flux = v, EdgeFlux(edges, v.shape[-1])
+        self.theta = canonical_theta(v, edges)
+
+    def coefficients(self, u):
+        return torch.full_like(self.theta, 2.0), self.theta
+
+
+@pytest.mark.parametrize("scheme", ["explicit", "semi-implicit"])
+def test_graph_osmosis_runs_on_the_same_operator_and_schemes(scheme):
+    edges = random_graph()
+    v, u0 = random_positive(2, 3, 30), random_positive(2, 3, 30)
+    model = _GraphOsmosis(v, edges)
+    if scheme == "explicit":
+        bound = float(ExplicitOsmosis(model, u0, 1.0).bound(u0).min())
+        s, n = ExplicitOsmosis(model, u0, 0.9 * bound), 5000
+    else:
+        s, n = SemiImplicitOsmosis(model, u0, 1e3), 200
+    u = run(s, max_iter=n, tol=1e-13, progress=False).state["u"]
+    assert torch.allclose(u.sum(-1), u0.sum(-1), rtol=1e-11)
+    assert torch.allclose(u, (u0.mean(-1) / v.mean(-1))[..., None] * v, rtol=1e-7)

@@ -33,7 +33,6 @@ from torch import Tensor
 from ..errors import InputError, StabilityError
 from ..linalg import add_diagonal, bicgstab, to_scipy
 from ..loop import Scheme, relative_change
-from .images import check_images
 
 STOP_RULES = ("steps", "mse", "change", "relative")
 SOLVERS = ("direct", "bicgstab")
@@ -46,13 +45,18 @@ def lu_factor(M: Tensor):
 
 
 class _OsmosisScheme(Scheme):
-    """State ``{"u": (B, C, H, W)}``, one item per image; residuals by the stopping rule."""
+    """State ``{"u": (B, C, *nodes)}`` (images: ``(B, C, H, W)``), one item per image or graph
+    signal; residuals by the stopping rule. A model provides ``v`` (the state's shape), ``flux``
+    (an :class:`~torchsurf.osmosis.flux.EdgeFlux` on the ``prod(nodes)`` nodes), ``constant``
+    and ``coefficients(u) -> (c, theta)`` of shape ``(B, C, E)``."""
 
     main_key = "u"
 
     def __init__(self, model, u0: Tensor, tau: float, stop: str = "relative", reference: Tensor | None = None,
                  offset: float = 0.0):
-        u0 = check_images(u0, "u0")
+        if not isinstance(u0, Tensor) or not bool(torch.isfinite(u0).all()):
+            raise InputError("u0 must be a finite tensor")
+        u0 = u0.to(model.v.dtype)
         if u0.shape != model.v.shape:
             raise InputError(f"u0 {tuple(u0.shape)} and v {tuple(model.v.shape)} must have one shape")
         if bool((u0 <= 0).any()):
@@ -64,7 +68,7 @@ class _OsmosisScheme(Scheme):
         if stop == "mse":
             if reference is None:
                 raise InputError("stop='mse' needs a ground-truth reference image")
-            reference = check_images(reference, "reference")
+            reference = reference.to(u0.dtype)
             if reference.shape != u0.shape:
                 raise InputError(f"reference {tuple(reference.shape)} must have the shape of u0 {tuple(u0.shape)}")
         self.model, self.u0, self.tau, self.stop = model, u0, float(tau), stop
@@ -77,9 +81,9 @@ class _OsmosisScheme(Scheme):
     def residuals(self, state, prev):
         u, old = state["u"], prev["u"]
         if self.stop == "mse":
-            return (u - self.offset - self.reference).square().mean((1, 2, 3))
+            return (u - self.offset - self.reference).square().flatten(1).mean(1)
         if self.stop == "change":
-            return (u - old).abs().mean((1, 2, 3))
+            return (u - old).abs().flatten(1).mean(1)
         return relative_change(u, old, None, self.n_items)
 
 
@@ -115,7 +119,7 @@ class ExplicitOsmosis(_OsmosisScheme):
             raise StabilityError(f"explicit osmosis step {self.steps_taken}: tau = {self.tau:.6g} exceeds the "
                                  f"stability bound 1/max|a_ii| = {1.0 / worst:.6g}; lower tau or use the "
                                  "semi-implicit scheme")
-        flat = u.flatten(-2)
+        flat = u.reshape(u.shape[0], u.shape[1], -1)
         return {"u": (flat + self.tau * self.model.flux.apply(flat, c, theta)).reshape(u.shape)}
 
 
@@ -164,6 +168,6 @@ class SemiImplicitOsmosis(_OsmosisScheme):
         u = state["u"]
         items = active.nonzero()[:, 0].tolist()
         c, theta = self.model.coefficients(u)
-        flat = u.flatten(-2)
+        flat = u.reshape(u.shape[0], u.shape[1], -1)
         solve = self._direct if self.solver == "direct" else self._krylov
         return {"u": solve(flat, c, theta, items).reshape(u.shape)}
