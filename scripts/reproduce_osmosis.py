@@ -78,10 +78,13 @@ def compact_cases(root, args):
 
 
 def row(kind, case, params, ours, pub, inp, seconds, steps, diff):
+    """One printed table row (``pub`` / ``inp`` ``None``: no ground truth, ``ours`` is then the SSIM
+    against the published output)."""
     gain = (ours - inp) / (pub - inp) if inp is not None and pub != inp else float("nan")
     thesis = THESIS_SSIM.get((case, params.model)) if params.p == 1.0 else None
     tag = f"{params.model}{'' if params.p == 1.0 else f' p={params.p:g}'}"
-    print(f"| {kind} | {case} | {tag} | {ours:.4f} | {pub:.4f} | "
+    print(f"| {kind} | {case} | {tag} | {ours:.4f}{'' if pub is not None else ' (vs published)'} | "
+          f"{'-' if pub is None else f'{pub:.4f}'} | "
           f"{'-' if inp is None else f'{inp:.4f}'} | {'-' if inp is None else f'{gain:.3f}'} | "
           f"{'-' if thesis is None else f'{thesis:.4f}'} | {diff} | {steps} | {seconds:.1f} |", flush=True)
     return {"kind": kind, "case": case, "model": params.model, "p": params.p, "ssim": ours, "ssim_published": pub,
@@ -104,7 +107,7 @@ def cases(root, args, rows):
         diff = int((levels(ours) != levels(pub)).sum())
         truth = TRUTH.get(case)
         if truth is None:  # no ground truth: agreement with the published output only
-            rows.append(row("removal", case, params, float(ssim(ours, pub)), 1.0, None, seconds,
+            rows.append(row("removal", case, params, float(ssim(ours, pub)), None, None, seconds,
                             int(result.run.iterations[0]), diff))
             continue
         ref = read_image(root / "dataset_removal" / "original" / truth)

@@ -348,3 +348,22 @@ def test_graph_osmosis_runs_on_the_same_operator_and_schemes(scheme):
     u = run(s, max_iter=n, tol=1e-13, progress=False).state["u"]
     assert torch.allclose(u.sum(-1), u0.sum(-1), rtol=1e-11)
     assert torch.allclose(u, (u0.mean(-1) / v.mean(-1))[..., None] * v, rtol=1e-7)
+
+
+def test_image_io_round_trip_and_alpha(tmp_path):
+    from PIL import Image
+
+    from torchsurf.osmosis import quantize, read_image, rgb_to_gray, write_image
+
+    x = torch.rand(1, 3, 5, 6, dtype=torch.float64)
+    write_image(tmp_path / "x.png", x)
+    assert torch.equal(read_image(tmp_path / "x.png"), quantize(x))
+    rgba = np.zeros((4, 5, 4), np.uint8)
+    rgba[..., 0], rgba[..., 3] = 255, 10  # alpha is ignored, not composited (as MATLAB imread)
+    Image.fromarray(rgba).save(tmp_path / "a.png")
+    y = read_image(tmp_path / "a.png")
+    assert y.shape == (1, 3, 4, 5) and bool((y[:, 0] == 1).all()) and bool((y[:, 1:] == 0).all())
+    assert torch.allclose(read_image(tmp_path / "a.png", gray=True), rgb_to_gray(y))
+    assert abs(float(rgb_to_gray(y).max()) - 0.298936021293775) < 1e-15
+    with pytest.raises(InputError, match="no such image"):
+        read_image(tmp_path / "missing.png")

@@ -112,8 +112,10 @@ def read_image(path: str | os.PathLike, gray: bool = False) -> Tensor:
         with Image.open(path) as im:
             mode = im.mode
             scale = 65535.0 if mode.startswith("I;16") else 255.0
-            if mode not in ("L", "RGB") and not mode.startswith("I;16"):
-                im = im.convert("RGB") if len(im.getbands()) >= 3 else im.convert("L")
+            if mode in ("1", "LA"):
+                im = im.convert("L")
+            elif mode not in ("L", "RGB") and not mode.startswith("I;16"):  # RGBA, palette, CMYK, ...
+                im = im.convert("RGB")
             a = np.asarray(im, dtype=np.float64) / scale
     except FileNotFoundError:
         raise InputError(f"{path}: no such image file") from None
