@@ -1,10 +1,11 @@
 """Osmosis on images (thesis ch. 5-6): linear and non-linear models, explicit and semi-implicit
 schemes, shadow / spot-light removal, compact data representation, MATLAB-compatible SSIM.
 
-Layers: :mod:`.flux` (the edge-flux operator shared by grids and graphs), :mod:`.grid` (the image
-grid as edges, central differences), :mod:`.drift`, :mod:`.linear` / :mod:`.nonlinear` (models),
-:mod:`.schemes` (loop schemes), :mod:`.evolve`, the applications :mod:`.shadow` and
-:mod:`.compact`, :mod:`.ssim`, :mod:`.params`, :mod:`.commands` (CLI).
+Layers: :mod:`.images` (positive float64 batches, offset, I/O), :mod:`.flux` (the edge-flux
+operator shared by grids and graphs), :mod:`.grid` (the image grid as edges, central
+differences), :mod:`.drift`, :mod:`.masks` (thickening), :mod:`.linear` / :mod:`.nonlinear`
+(models), :mod:`.schemes` (loop schemes), :mod:`.params`, :mod:`.evolve` (data in [0, 1] to a
+result), the applications :mod:`.shadow` and :mod:`.compact`, :mod:`.ssim`, :mod:`.commands` (CLI).
 """
 
 from .compact import canny_edges, compact_representation
