@@ -34,12 +34,10 @@ def test_thickening_reproduces_published_masks():
     checked = 0
     for path in sorted(REMOVAL.glob("output/*/*_size_*.png")):
         case, n = path.parent.name, int(re.search(r"_size_(-?\d+)", path.name).group(1))
-        if case == "image":  # an RGBA mask whose eroded copy differs by 12 border pixels
-            continue
         band = ~read_mask(REMOVAL / "mask" / f"{case.split('_')[0]}.png")
         assert bool((thicken(band, n) == ~read_mask(path)).all()), path.name
         checked += 1
-    assert checked >= 10
+    assert checked >= 17
 
 
 @pytest.mark.parametrize("output", ["44_0_edge-8_p1_gSI_tau1000_T10000_eps1e-07.png",

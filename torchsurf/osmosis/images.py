@@ -126,8 +126,9 @@ def read_image(path: str | os.PathLike, gray: bool = False) -> Tensor:
 
 
 def read_mask(path: str | os.PathLike) -> Tensor:
-    """A binary mask file as ``(1, 1, H, W)`` bool: ``True`` where the pixel is white (> 0.5)."""
-    return read_image(path, gray=True) > 0.5
+    """A mask file as ``(1, 1, H, W)`` bool: ``False`` on black pixels, ``True`` on every other
+    (MATLAB ``logical``; the authors' anti-aliased ``image`` mask needs exactly this rule)."""
+    return read_image(path, gray=True) > 0
 
 
 def to_uint8(x: Tensor) -> np.ndarray:
