@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from conftest import run_cli
@@ -134,3 +135,43 @@ def test_bad_folder_input(folder, tmp_path):
         run_folder("nope", folder, tmp_path / "o")
     assert not (tmp_path / "o").exists()
     shutil.rmtree(tmp_path, ignore_errors=True)
+
+
+def make_images(path: Path, shapes) -> tuple[Path, Path]:
+    """Shadowed RGB ramps of the given (H, W) in ``path/in`` and their band masks in ``path/masks``
+    (black = band), the last image without a mask."""
+    from PIL import Image
+
+    src, masks = path / "in", path / "masks"
+    src.mkdir()
+    masks.mkdir()
+    for n, (h, w) in enumerate(shapes):
+        i, j = np.mgrid[0:h, 0:w]
+        clean = np.stack([0.3 + 0.4 * j / w, 0.5 + 0.1 * np.sin((i + n) / 3), 0.4 + 0.2 * i / h], -1)
+        shade = np.ones((h, w))
+        shade[h // 4:3 * h // 4, w // 4:3 * w // 4] = 0.5
+        band = np.zeros((h, w), bool)
+        band[h // 4 - 1:3 * h // 4 + 1, w // 4 - 1:3 * w // 4 + 1] = True
+        band[h // 4 + 1:3 * h // 4 - 1, w // 4 + 1:3 * w // 4 - 1] = False
+        Image.fromarray(np.round(255 * clean * shade[..., None]).astype(np.uint8)).save(src / f"im{n}.png")
+        if n < len(shapes) - 1:
+            Image.fromarray(np.where(band, 0, 255).astype(np.uint8)).save(masks / f"im{n}.png")
+    return src, masks
+
+
+def test_osmosis_folder_batches_images_of_one_size_like_the_single_command(tmp_path):
+    src, masks = make_images(tmp_path, [(20, 24), (20, 24), (16, 18), (20, 24)])
+    steps = ["--set", "T=2000"]  # round(T / tau) + 1 = 3 steps
+    p = run_cli("batch", "osmosis-remove-shadow", src, tmp_path / "out", "--mask-dir", masks, *steps, "--quiet")
+    assert p.returncode == 1 and p.stderr.strip() == f"torchsurf batch: im3.png: InputError: im3.png: no mask {masks / 'im3.png'}"
+    report = read_report(tmp_path / "out")
+    assert [(k, r["status"], r["batch_size"]) for k, r in sorted(report.items())] == [
+        ("im0.png", "ok", 2), ("im1.png", "ok", 2), ("im2.png", "ok", 1), ("im3.png", "failed", 1)]
+    assert all(r["metrics"]["steps"] == 3 for r in report.values() if r["status"] == "ok")
+    for n in range(3):
+        single = tmp_path / f"single{n}.png"
+        q = run_cli("osmosis", "remove-shadow", src / f"im{n}.png", masks / f"im{n}.png", single, *steps, "--quiet")
+        assert q.returncode == 0, q.stderr
+        assert filecmp.cmp(single, tmp_path / "out" / f"im{n}.png", shallow=False)
+    q = run_cli("batch", "osmosis-remove-shadow", src, tmp_path / "o2")
+    assert q.returncode == 2 and "needs a mask folder (--mask-dir)" in q.stderr

@@ -181,6 +181,8 @@ def _add_batch(sub) -> None:
     p.add_argument("--config", help="preset name or YAML file (default: the task's preset)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
                    help="override one parameter (repeatable)")
+    p.add_argument("--mask-dir", metavar="DIR", help="osmosis tasks: masks named like the inputs (black = band "
+                   "or edges); required for remove-shadow / remove-spotlight")
     p.add_argument("--max-batch", type=int, default=16, help="items per call at most (default 16)")
     p.add_argument("--device", default="cpu", help="cpu or cuda (under torchrun: each rank's LOCAL_RANK GPU)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")

@@ -10,7 +10,8 @@ from .runner import run_folder
 def run_command(args) -> int:
     """Execute a parsed ``batch`` command line; 0 if every item succeeded, else 1."""
     run = run_folder(args.task, args.in_dir, args.out_dir, args.config, args.overrides,
-                     max_batch=args.max_batch, device=args.device, progress=not args.quiet)
+                     max_batch=args.max_batch, device=args.device, mask_dir=args.mask_dir,
+                     progress=not args.quiet)
     if run.rank == 0:
         ok = sum(r["status"] == "ok" for r in run.records)
         if not args.quiet or run.failed:

@@ -65,24 +65,27 @@ def make_plan(task: Task, in_dir: str | Path, out_dir: str | Path) -> Plan:
     return plan
 
 
-def group_items(sizes: list[int], max_batch: int, batchable: bool = True) -> list[list[int]]:
+def group_items(sizes: list[int], max_batch: int, batchable: bool = True, keys: list | None = None
+                ) -> list[list[int]]:
     """Groups of positions into ``sizes``: in increasing size, each group at most ``max_batch``
-    items whose sizes differ by at most :data:`SIZE_RATIO` (one item per group if not ``batchable``).
+    items of one key (``keys``, default all equal) whose sizes differ by at most
+    :data:`SIZE_RATIO` (one item per group if not ``batchable``).
 
     Returns:
         list of groups, each a list of positions (every position exactly once).
     """
     if max_batch < 1:
         raise InputError(f"max_batch must be >= 1, got {max_batch}")
-    order = sorted(range(len(sizes)), key=lambda i: (sizes[i], i))
+    keys = [None] * len(sizes) if keys is None else keys
+    open_groups: dict = {}  # key -> the group being filled
     groups: list[list[int]] = []
-    for i in order:
-        g = groups[-1] if groups else None
-        if (batchable and g is not None and len(g) < max_batch
-                and sizes[i] <= SIZE_RATIO * max(sizes[g[0]], 1)):
+    for i in sorted(range(len(sizes)), key=lambda i: (sizes[i], i)):
+        g = open_groups.get(keys[i])
+        if batchable and g is not None and len(g) < max_batch and sizes[i] <= SIZE_RATIO * max(sizes[g[0]], 1):
             g.append(i)
         else:
-            groups.append([i])
+            open_groups[keys[i]] = [i]
+            groups.append(open_groups[keys[i]])
     return groups
 
 

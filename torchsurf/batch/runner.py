@@ -77,20 +77,21 @@ def _run_group(task: Task, params, items: list[Item], loaded: list, load_s: list
     return [_record(it, "ok", s + share, world, len(items), metrics=m) for it, s, m in zip(items, load_s, metrics)]
 
 
-def _run_share(task: Task, params, items: list[Item], world: World, max_batch: int, progress: bool) -> list[dict]:
+def _run_share(task: Task, params, items: list[Item], world: World, options: dict, max_batch: int,
+               progress: bool) -> list[dict]:
     records, ok, loaded, load_s = [], [], [], []
     bar = tqdm(total=len(items), desc=f"{task.name}" + (f" [rank {world.rank}]" if world.distributed else ""),
                disable=not progress, position=world.rank, leave=True)
     for item in items:
         t0 = time.perf_counter()
         try:
-            loaded.append(task.load(item.path, world.device))
+            loaded.append(task.load(item.path, options))
             ok.append(item)
             load_s.append(time.perf_counter() - t0)
         except Exception as exc:  # noqa: BLE001
             records.append(_record(item, "failed", time.perf_counter() - t0, world, 1, error=_describe(exc)))
             bar.update(1)
-    for group in group_items([task.size(x) for x in loaded], max_batch, task.batchable):
+    for group in group_items([task.size(x) for x in loaded], max_batch, task.batchable, [task.key(x) for x in loaded]):
         records += _run_group(task, params, [ok[i] for i in group], [loaded[i] for i in group],
                               [load_s[i] for i in group], world)
         bar.update(len(group))
@@ -128,7 +129,7 @@ def _plan(task: Task, in_dir, out_dir):
 
 
 def run_folder(task: str, in_dir, out_dir, config=None, assignments=(), max_batch: int = 16,
-               device: str = "cpu", progress: bool = True) -> FolderRun:
+               device: str = "cpu", mask_dir=None, progress: bool = True) -> FolderRun:
     """Run ``task`` over every item of ``in_dir`` not yet finished in ``out_dir``.
 
     Under ``torchrun`` (``WORLD_SIZE > 1``) the pending items are split across the ranks by
@@ -141,14 +142,20 @@ def run_folder(task: str, in_dir, out_dir, config=None, assignments=(), max_batc
             ``--set key=value`` options.
         max_batch: at most this many items per call (items of similar size share a call).
         device: ``"cpu"`` or ``"cuda"`` (under torchrun: the GPU of each rank's ``LOCAL_RANK``).
+        mask_dir: folder of masks named like the inputs (osmosis tasks).
 
     Raises:
-        InputError: unknown task, bad parameters, a missing or empty input folder.
+        InputError: unknown task, bad parameters, a missing or empty input folder, a missing
+            option the task requires.
     """
     if task not in TASKS:
         raise InputError(f"unknown batch task {task!r}; choose from {sorted(TASKS)}")
     spec = TASKS[task]
     params = spec.load_params(config, list(assignments))
+    if "mask_dir" in spec.requires and mask_dir is None:
+        raise InputError(f"batch task {task!r} needs a mask folder (--mask-dir)")
+    if mask_dir is not None and not Path(mask_dir).is_dir():
+        raise InputError(f"mask folder {mask_dir} does not exist or is not a folder")
     world = join_world(device)
     try:
         plan, error = broadcast(_plan(spec, in_dir, out_dir) if world.rank == 0 else None, world)
@@ -157,7 +164,8 @@ def run_folder(task: str, in_dir, out_dir, config=None, assignments=(), max_batc
         sizes = [it.path.stat().st_size for it in plan.pending] if world.rank == 0 else None
         shares = broadcast(assign_ranks(sizes, world.size) if world.rank == 0 else None, world)
         mine = [plan.pending[i] for i in shares[world.rank]]
-        records = _run_share(spec, params, mine, world, max_batch, progress)
+        options = {"device": world.device, "mask_dir": mask_dir}
+        records = _run_share(spec, params, mine, world, options, max_batch, progress)
         every = gather(records, world)
         report = plan.out_dir / REPORT
         if world.rank == 0:

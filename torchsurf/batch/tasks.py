@@ -2,18 +2,22 @@
 
 A :class:`Task` says which files of the input folder are items, what each item's outputs are,
 how to load and validate one item (so a bad file fails alone, before any batch is formed), how
-big it is (to group items of similar size) and how to run a group of loaded items, writing
-their outputs atomically and returning one metrics dict per item.
+big it is (to group items of similar size), which items may share a call, and how to run a
+group of loaded items, writing their outputs atomically and returning one metrics dict per item.
+
+Batch options (``options``) reach every task's ``load``: ``device`` always, ``mask_dir`` (a
+folder of masks named like the inputs) where the task needs it.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off")
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 
 @dataclass(frozen=True)
@@ -27,21 +31,25 @@ class Task:
             exist is finished and skipped.
         load_params: ``(config or None, ["key=value", ...]) -> params``: the single command's
             ``--config`` (``None``: its default preset) and ``--set`` options.
-        load: ``(path, device) -> item``, validating it (raises a torchsurf error).
+        load: ``(path, options) -> item``, validating it (raises a torchsurf error).
         size: ``item -> int``, the cost measure used to group items of similar size.
         run: ``(items, params, outputs) -> [metrics]``: runs a group, writes every item's
             outputs atomically, returns one JSON-ready dict per item.
         batchable: whether several items may share one call (else each group has one item).
+        key: ``item -> hashable``: only items with equal keys share a call (e.g. image shapes).
+        requires: batch options that must be given (e.g. ``("mask_dir",)``).
     """
 
     name: str
     suffixes: tuple[str, ...]
     outputs: Callable[[Path, Path], list[Path]]
     load_params: Callable[[Any, Sequence[str]], Any]
-    load: Callable[[Path, str], Any]
+    load: Callable[[Path, dict], Any]
     size: Callable[[Any], int]
     run: Callable[[Sequence, Any, Sequence[Sequence[Path]]], list[dict]]
     batchable: bool = True
+    key: Callable[[Any], Hashable] = lambda item: None
+    requires: tuple[str, ...] = ()
 
 
 def _same_name(path: Path, out_dir: Path) -> list[Path]:
@@ -57,10 +65,10 @@ def _restoration_params(preset: str):
     return load
 
 
-def _load_mesh(path: Path, device: str):
+def _load_mesh(path: Path, options: dict):
     from ..structures.meshes import Meshes
 
-    return Meshes.load(path, device=device)
+    return Meshes.load(path, device=options["device"])
 
 
 def _n_verts(mesh) -> int:
@@ -101,9 +109,84 @@ def _fill_holes(items, params, outputs) -> list[dict]:
              "patch_vertices": int(filled.filling.patch_vertices.sum())}]
 
 
+def _osmosis_params(action: str):
+    def load(config, assignments: Sequence[str]):
+        from ..osmosis.commands import resolve_params
+        from ..restoration.params import parse_assignment
+
+        return resolve_params(action, config, dict(map(parse_assignment, assignments)))[0]
+
+    return load
+
+
+def _load_image(mask: str):
+    """Loader of an image and its mask ``mask_dir/<name>`` (black = band or edges, as in the
+    authors' data): ``"required"``, ``"optional"`` (compact data: Canny edges without one)."""
+    def load(path: Path, options: dict):
+        from ..errors import InputError
+        from ..osmosis.images import read_image, read_mask
+
+        image = read_image(path).to(options["device"])
+        folder = options.get("mask_dir")
+        if folder is None and mask == "optional":
+            return image, None
+        mask_path = Path(folder) / path.name
+        if not mask_path.is_file():
+            raise InputError(f"{path.name}: no mask {mask_path}")
+        band = ~read_mask(mask_path).to(options["device"])
+        if band.shape[-2:] != image.shape[-2:]:
+            raise InputError(f"{mask_path}: mask is {tuple(band.shape[-2:])} pixels but {path} is "
+                             f"{tuple(image.shape[-2:])}")
+        return image, band
+
+    return load
+
+
+def _pixels(item) -> int:
+    return item[0].shape[-2] * item[0].shape[-1]
+
+
+def _image_key(item) -> Hashable:
+    return tuple(item[0].shape[1:]), item[1] is None
+
+
+def _osmosis(action: str):
+    def run(items, params, outputs) -> list[dict]:
+        import torch
+
+        from ..atomic import atomic_path
+        from ..osmosis.compact import compact_representation
+        from ..osmosis.images import quantize, write_image
+        from ..osmosis.shadow import remove_shadow
+
+        f = torch.cat([x for x, _ in items])
+        masks = None if items[0][1] is None else torch.cat([m for _, m in items])
+        if action == "compact":
+            result = compact_representation(f, masks, params, progress=False)
+        else:
+            result = remove_shadow(f, masks, params, progress=False)
+        out = quantize(result.image)
+        for b, (path,) in enumerate(outputs):
+            with atomic_path(path) as tmp:
+                write_image(tmp, out[b:b + 1])
+        rep = result.report()
+        return [{"steps": rep["steps"][b], "converged": rep["converged"][b], "stop_reason": rep["stop_reason"]}
+                for b in range(len(items))]
+
+    return run
+
+
+def _image_task(action: str, mask: str) -> Task:
+    return Task(f"osmosis-{action}", IMAGE_SUFFIXES, _same_name, _osmosis_params(action), _load_image(mask),
+                _pixels, _osmosis(action), key=_image_key, requires=("mask_dir",) if mask == "required" else ())
+
+
 TASKS: dict[str, Task] = {
     "denoise": Task("denoise", MESH_SUFFIXES, _same_name, _restoration_params("denoise-gaussian"), _load_mesh, _n_verts, _denoise),
     "fill-holes": Task("fill-holes", MESH_SUFFIXES, _same_name, _restoration_params("fill-holes"), _load_mesh, _n_verts,
                        _fill_holes, batchable=False),
+    "osmosis-remove-shadow": _image_task("remove-shadow", "required"),
+    "osmosis-remove-spotlight": _image_task("remove-spotlight", "required"),
+    "osmosis-compact": _image_task("compact", "optional"),
 }
 """The registered tasks by name."""

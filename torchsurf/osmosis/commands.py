@@ -30,15 +30,23 @@ from .ssim import mse, psnr, ssim
 REMOVAL = ("remove-shadow", "remove-spotlight")
 
 
+def resolve_params(action: str, config=None, overrides=None, model: str | None = None):
+    """``(params, config, overrides)`` of an osmosis command: ``config`` (default: the preset of
+    the action and model, e.g. ``"shadow"`` or ``"compact-linear"``) then ``overrides``."""
+    overrides = dict(overrides or {})
+    if model:
+        overrides["model"] = model
+    preset = "shadow" if action in REMOVAL else "compact"
+    model = overrides.get("model", "nonlinear")
+    config = config or (preset if model == "nonlinear" else f"{preset}-linear")
+    return load_params(config, overrides), config, overrides
+
+
 def _params(args):
     overrides = dict(parse_assignment(a) for a in args.overrides)
-    for key in ("model", "scheme"):
-        if getattr(args, key):
-            overrides[key] = getattr(args, key)
-    preset = "shadow" if args.action in REMOVAL else "compact"
-    model = args.model or "nonlinear"
-    config = args.config or (preset if model == "nonlinear" else f"{preset}-linear")
-    return load_params(config, overrides), config, overrides
+    if args.scheme:
+        overrides["scheme"] = args.scheme
+    return resolve_params(args.action, args.config, overrides, args.model)
 
 
 def _scores(x, ref) -> dict:
