@@ -1,0 +1,22 @@
+"""Graph p-Laplacian eigenpairs under p-orthogonality and p-spectral segmentation (thesis ch. 4).
+
+* :mod:`.graphs`: weighted graph batches from meshes, grids/images and point sets;
+* :mod:`.plaplacian`: ``psi_p``, ``-Delta_p``, ``E_p``, ``R_p`` and their gradients;
+* :mod:`.pgd`, :mod:`.admm`, :mod:`.prox`, :mod:`.subspace`: M-PGD and M-ADMM schemes;
+* :mod:`.eigen`: the incremental computation of the first K eigenpairs;
+* :mod:`.estimates`: ``lambda_OLS``, RMSR and pOrth;
+* :mod:`.segmentation`: k-way segmentation from the eigenvector embedding.
+"""
+
+from .eigen import EigenResult, p_eigenpairs
+from .estimates import ols_eigenvalue, p_normalize, p_orthogonality
+from .graphs import Graphs, cat_graphs, edge_list_graph, grid_graph, knn_graph, mesh_graph
+from .params import PRESETS, SpectralParams, load_params
+from .plaplacian import (p_energy, p_laplacian, p_norm_p, p_rayleigh_gradient, p_rayleigh_quotient, psi, psi_inv,
+                         transformed_rayleigh_gradient, transformed_rayleigh_quotient)
+
+__all__ = ["Graphs", "cat_graphs", "edge_list_graph", "grid_graph", "knn_graph", "mesh_graph",
+           "psi", "psi_inv", "p_laplacian", "p_energy", "p_norm_p", "p_rayleigh_quotient", "p_rayleigh_gradient",
+           "transformed_rayleigh_quotient", "transformed_rayleigh_gradient",
+           "ols_eigenvalue", "p_normalize", "p_orthogonality", "EigenResult", "p_eigenpairs",
+           "SpectralParams", "PRESETS", "load_params"]

@@ -1,0 +1,144 @@
+"""The incremental computation of the first K p-eigenpairs (spec §2.1-§2.3, (4.29)-(4.43)).
+
+For ``k = 1, ..., K-1``: given the transformed eigenvectors ``t^(1..k) = psi_p(f^(1..k))``,
+``f^(k+1) = psi_p^{-1}(t*)`` with ``t*`` minimising ``R~_p`` (M-PGD) or ``I~`` on ``S_q`` (M-ADMM)
+under the linear constraint ``t ⊥ t^(1..k)`` (p-orthogonality of ``f``). ``f^(1)`` is the
+constant ``(1/n)^(1/p)``. Each step is one :class:`~torchsurf.loop.Scheme` run for all graphs of
+the union at once (each its own ``p``), with per-graph convergence; the outer loop over ``k`` is
+sequential by nature.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import torch
+from torch import Tensor
+
+from ..errors import InputError
+from ..loop import run
+from .admm import ADMMScheme
+from .estimates import ols_eigenvalue, p_normalize, p_orthogonality
+from .graphs import Graphs
+from .params import SpectralParams, load_params
+from .pgd import PGDScheme
+from .plaplacian import check_exponent, p_rayleigh_quotient, psi_inv
+from .subspace import append_orthonormal
+
+
+@dataclass
+class EigenResult:
+    """First ``K`` p-eigenpairs of each graph of a union (column 0: the constant).
+
+    Attributes:
+        f: ``(N, K)`` packed eigenvectors, ``||f||_p = 1`` per graph and column.
+        p: ``(B,)`` exponents.
+        lam_rp, lam_ols, rmsr: ``(B, K)`` ``R_p(f)``, the OLS eigenvalue and its RMSR (spec §5).
+        porth: ``(B, K)`` ``max_{j < k} |<psi_p(f_k), psi_p(f_j)>|`` (the thesis's pOrth of the
+            first ``k+1`` is the running maximum of a row).
+        iterations: ``(B, K)`` long iterations per eigenvector (0 for the constant).
+        converged: ``(B, K)`` bool, the stop rule met before ``max_iter``.
+        seconds: ``(K,)`` wall time of each eigenvector's run (all graphs together).
+        histories: the :class:`~torchsurf.loop.History` of each run (``K - 1`` entries).
+    """
+
+    f: Tensor
+    p: Tensor
+    lam_rp: Tensor
+    lam_ols: Tensor
+    rmsr: Tensor
+    porth: Tensor
+    iterations: Tensor
+    converged: Tensor
+    seconds: Tensor
+    histories: list = field(default_factory=list)
+
+    def report(self) -> list[dict]:
+        """One JSON-ready dict per graph."""
+        return [{"p": float(self.p[b]), "lambda_rp": self.lam_rp[b].tolist(), "lambda_ols": self.lam_ols[b].tolist(),
+                 "rmsr": self.rmsr[b].tolist(), "porth": self.porth[b].tolist(),
+                 "iterations": self.iterations[b].tolist(), "converged": self.converged[b].tolist(),
+                 "seconds": self.seconds.tolist()} for b in range(self.p.numel())]
+
+
+def random_start(graphs: Graphs, seed: int) -> Tensor:
+    """``(N,)`` Gaussian start (no exact zeros, spec §8.3), reproducible from ``seed``."""
+    g = torch.Generator().manual_seed(seed)
+    return torch.randn(graphs.n_verts, generator=g, dtype=graphs.dtype).to(graphs.device)
+
+
+def _scheme(graphs: Graphs, p: Tensor, basis: Tensor, dbasis: Tensor, t0: Tensor, prm: SpectralParams):
+    if prm.method == "pgd":
+        return PGDScheme(graphs, p, basis, t0, alpha=prm.alpha, line_search=prm.line_search,
+                         precondition=prm.precondition, renormalize=prm.renormalize)
+    return ADMMScheme(graphs, p, dbasis, t0, beta=prm.beta, sq_alpha=prm.sq_alpha, sq_tol=prm.sq_tol,
+                      sq_max_iter=prm.sq_max_iter)
+
+
+def p_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str | None = None,
+                 progress: bool = False, starts: list[Tensor] | None = None, **overrides) -> EigenResult:
+    """The first ``k`` p-eigenpairs of every graph by the incremental scheme (M-PGD or M-ADMM).
+
+    Args:
+        graphs: B connected graphs.
+        p: one exponent or ``(B,)`` per graph, in ``(1, 2]`` (M-PGD also accepts ``p > 2``,
+            experimental, spec §8.1). Several ``p`` on one graph: ``graphs.repeat(n)``.
+        k: number of eigenpairs including the constant ``f^(1)``.
+        params: :class:`SpectralParams`, a preset name, a mapping, a YAML file or ``None`` (defaults); ``overrides``
+            replace single fields (``method="pgd"``, ``max_iter=...``).
+        progress: tqdm bar per eigenvector.
+        starts: optional ``k - 1`` packed ``(N,)`` starts (default: Gaussian from ``params.seed + j``).
+
+    Returns:
+        :class:`EigenResult`.
+
+    Raises:
+        InputError: ``k < 1``, ``p`` out of range, a disconnected or single-vertex graph.
+    """
+    prm = load_params(params, overrides)
+    pt = check_exponent(graphs, p)
+    if prm.method == "admm" and bool((pt > 2).any()):
+        raise InputError(f"M-ADMM needs p in (1, 2] (the prox of spec §4.5); got {pt.tolist()}; use method='pgd'")
+    if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+        raise InputError(f"k must be an int >= 1, got {k!r}")
+    counts = graphs.num_verts_per_graph
+    if bool((counts < k).any()):
+        raise InputError(f"k = {k} eigenpairs need at least {k} vertices per graph; counts {counts.tolist()}")
+    comps = graphs.components()
+    if bool((comps != 1).any()):
+        bad = torch.nonzero(comps != 1).flatten().tolist()
+        raise InputError(f"graphs {bad} are not connected ({comps[bad].tolist()} components); the incremental "
+                         "scheme starts from the constant of a connected graph")
+    if starts is not None and len(starts) != k - 1:
+        raise InputError(f"starts must hold k - 1 = {k - 1} vectors, got {len(starts)}")
+    B, vb, dtype = len(graphs), graphs.vertex_batch, graphs.dtype
+    pv = pt[vb]
+    ones = torch.ones(graphs.n_verts, dtype=dtype, device=graphs.device)
+    sqrt_d = torch.sqrt(1 + graphs.valence().to(dtype))
+    basis = append_orthonormal(ones[:, None][:, :0], ones, vb, B)
+    dbasis = append_orthonormal(basis[:, :0], ones / sqrt_d, vb, B)
+    F = [p_normalize(graphs, ones, pt)]
+    iters = [torch.zeros(B, dtype=torch.long)]
+    conv = [torch.ones(B, dtype=torch.bool)]
+    seconds, histories = [0.0], []
+    for j in range(1, k):
+        t0 = starts[j - 1] if starts is not None else random_start(graphs, prm.seed + j)
+        tic = time.perf_counter()
+        out = run(_scheme(graphs, pt, basis, dbasis, t0.to(dtype), prm), max_iter=prm.max_iter, tol=prm.tol,
+                  progress=progress)
+        seconds.append(time.perf_counter() - tic)
+        t = out.state["t"]
+        F.append(p_normalize(graphs, psi_inv(t, pv), pt))
+        basis = append_orthonormal(basis, t, vb, B)
+        dbasis = append_orthonormal(dbasis, t / sqrt_d, vb, B)
+        iters.append(out.iterations)
+        conv.append(out.converged)
+        histories.append(out.history)
+    Fm = torch.stack(F, 1)
+    fits = [ols_eigenvalue(graphs, Fm[:, i], pt) for i in range(k)]
+    return EigenResult(f=Fm, p=pt, lam_rp=torch.stack([p_rayleigh_quotient(graphs, Fm[:, i], pt) for i in range(k)], 1),
+                       lam_ols=torch.stack([a for a, _ in fits], 1), rmsr=torch.stack([b for _, b in fits], 1),
+                       porth=p_orthogonality(graphs, Fm, pt), iterations=torch.stack(iters, 1),
+                       converged=torch.stack(conv, 1), seconds=torch.tensor(seconds), histories=histories)
+

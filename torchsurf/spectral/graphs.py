@@ -1,0 +1,233 @@
+"""Weighted undirected graphs for the graph p-Laplacian (spec §1.2, §7.1), batched as a
+disjoint union.
+
+A :class:`Graphs` batch stores every undirected edge once, ``edges[e] = (i_e, j_e)`` with
+``i_e < j_e`` in packed vertex ids, and one weight ``w_e > 0`` per edge, so the thesis's
+``1/2 sum over ordered pairs`` is ``sum_e``. Builders: :func:`mesh_graph` (uniform or
+non-negative geometric weights of a :class:`~torchsurf.structures.Meshes` batch),
+:func:`grid_graph` (the square grid of the thesis's tables, images), :func:`knn_graph`
+(point sets).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import torch
+from torch import Tensor
+
+from ..errors import InputError
+from ..structures.meshes import Meshes, check_meshes
+
+MESH_WEIGHTS = ("uniform", "cotan", "scale_umbrella", "kernel")
+DIAGONALS = (None, "parallel")
+
+
+@dataclass(frozen=True)
+class Graphs:
+    """A batch of B weighted undirected graphs (disjoint union, packed vertex ids).
+
+    Attributes:
+        edges: ``(M, 2)`` long, each undirected edge once, ``edges[:, 0] < edges[:, 1]``,
+            both ends in the same graph.
+        weights: ``(M,)`` float, ``w_e > 0``.
+        vertex_ptr: ``(B + 1,)`` long, graph ``b`` owns vertices ``vertex_ptr[b]:vertex_ptr[b+1]``.
+    """
+
+    edges: Tensor
+    weights: Tensor
+    vertex_ptr: Tensor
+
+    def __post_init__(self):
+        e, w, ptr = self.edges, self.weights, self.vertex_ptr
+        if e.dim() != 2 or e.shape[1] != 2 or e.dtype != torch.long:
+            raise InputError(f"Graphs.edges must be (M, 2) long, got {tuple(e.shape)} {e.dtype}")
+        if w.shape != (e.shape[0],) or not w.is_floating_point():
+            raise InputError(f"Graphs.weights must be ({e.shape[0]},) float, got {tuple(w.shape)} {w.dtype}")
+        if ptr.dim() != 1 or ptr.numel() < 2 or bool((ptr[1:] < ptr[:-1]).any()) or int(ptr[0]) != 0:
+            raise InputError("Graphs.vertex_ptr must be a non-decreasing (B+1,) offset vector from 0")
+        if not bool(torch.isfinite(w).all()) or not bool((w > 0).all()):
+            bad = torch.nonzero(~(w > 0) | ~torch.isfinite(w)).flatten()[:10].tolist()
+            raise InputError(f"graph weights must be finite and > 0; bad edges {bad}")
+        if e.numel():
+            n = int(ptr[-1])
+            if int(e.min()) < 0 or int(e.max()) >= n or bool((e[:, 0] >= e[:, 1]).any()):
+                raise InputError(f"Graphs.edges must satisfy 0 <= i < j < {n}")
+            owner = self.vertex_batch
+            if bool((owner[e[:, 0]] != owner[e[:, 1]]).any()):
+                raise InputError("Graphs.edges joins vertices of different graphs")
+
+    def __len__(self) -> int:
+        return self.vertex_ptr.numel() - 1
+
+    @property
+    def n_verts(self) -> int:
+        return int(self.vertex_ptr[-1])
+
+    @property
+    def num_verts_per_graph(self) -> Tensor:
+        """``(B,)`` long vertex counts."""
+        return self.vertex_ptr.diff()
+
+    @property
+    def vertex_batch(self) -> Tensor:
+        """``(N,)`` long: graph of each packed vertex."""
+        return torch.repeat_interleave(torch.arange(len(self), device=self.edges.device),
+                                       self.num_verts_per_graph.to(self.edges.device))
+
+    @property
+    def edge_batch(self) -> Tensor:
+        """``(M,)`` long: graph of each edge."""
+        return self.vertex_batch[self.edges[:, 0]]
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self.weights.dtype
+
+    @property
+    def device(self) -> torch.device:
+        return self.weights.device
+
+    def valence(self) -> Tensor:
+        """``(N,)`` long number of edges at each vertex."""
+        ones = torch.ones(self.edges.shape[0], dtype=torch.long, device=self.device)
+        return torch.zeros(self.n_verts, dtype=torch.long, device=self.device) \
+            .index_add_(0, self.edges[:, 0], ones).index_add_(0, self.edges[:, 1], ones)
+
+    def adjacency(self) -> Tensor:
+        """``(N, N)`` coalesced sparse COO symmetric weight matrix ``W`` (block diagonal)."""
+        idx = torch.cat([self.edges.T, self.edges.flip(1).T], 1)
+        return torch.sparse_coo_tensor(idx, torch.cat([self.weights, self.weights]),
+                                       (self.n_verts, self.n_verts)).coalesce()
+
+    def laplacian(self) -> Tensor:
+        """``(N, N)`` coalesced sparse COO combinatorial Laplacian ``D - W`` (the ``p = 2`` operator)."""
+        W = self.adjacency()
+        deg = torch.sparse.sum(W, 1).to_dense()
+        diag = torch.arange(self.n_verts, device=self.device).expand(2, -1)
+        return (torch.sparse_coo_tensor(diag, deg, W.shape) - W).coalesce()
+
+    def components(self) -> Tensor:
+        """``(B,)`` long number of connected components of each graph (setup-time, on the CPU)."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        e = self.edges.cpu().numpy()
+        n = self.n_verts
+        _, labels = connected_components(coo_matrix((e[:, 0] * 0 + 1, (e[:, 0], e[:, 1])), shape=(n, n)),
+                                         directed=False)
+        labels = torch.as_tensor(labels)
+        owner = self.vertex_batch.cpu()
+        return torch.tensor([labels[owner == b].unique().numel() for b in range(len(self))])
+
+    def repeat(self, times: int) -> "Graphs":
+        """The batch repeated ``times`` times (e.g. one copy per value of ``p``)."""
+        return cat_graphs([self] * times)
+
+    def __getitem__(self, b: int) -> "Graphs":
+        lo, hi = int(self.vertex_ptr[b]), int(self.vertex_ptr[b + 1])
+        keep = self.edge_batch == b
+        return Graphs(self.edges[keep] - lo, self.weights[keep], self.vertex_ptr.new_tensor([0, hi - lo]))
+
+    def to(self, device=None, dtype: Optional[torch.dtype] = None) -> "Graphs":
+        return Graphs(self.edges.to(device), self.weights.to(device=device, dtype=dtype), self.vertex_ptr.to(device))
+
+
+def cat_graphs(graphs: Sequence[Graphs]) -> Graphs:
+    """Disjoint union of graph batches, in order."""
+    if not graphs:
+        raise InputError("cat_graphs needs at least one batch")
+    offsets = torch.tensor([0] + [g.n_verts for g in graphs]).cumsum(0)
+    edges = torch.cat([g.edges + int(o) for g, o in zip(graphs, offsets)])
+    ptr = torch.cat([graphs[0].vertex_ptr.new_zeros(1)] + [g.vertex_ptr[1:] + int(o) for g, o in zip(graphs, offsets)])
+    return Graphs(edges, torch.cat([g.weights for g in graphs]), ptr)
+
+
+def edge_list_graph(edges, weights=None, n_verts: Optional[int] = None, dtype=torch.float64) -> Graphs:
+    """One graph from an ``(M, 2)`` edge list (any order, duplicates and self loops dropped,
+    duplicate weights must agree: the first is kept) and optional ``(M,)`` weights (default 1)."""
+    e = torch.as_tensor(edges, dtype=torch.long)
+    if e.dim() != 2 or e.shape[1] != 2:
+        raise InputError(f"edges must be (M, 2), got {tuple(e.shape)}")
+    w = torch.ones(e.shape[0], dtype=dtype) if weights is None else torch.as_tensor(weights, dtype=dtype)
+    n = int(e.max()) + 1 if n_verts is None else int(n_verts)
+    keep = e[:, 0] != e[:, 1]
+    e, w = torch.sort(e[keep], dim=1).values, w[keep]
+    key, first = torch.unique(e[:, 0] * n + e[:, 1], return_inverse=True)
+    pick = torch.full((key.numel(),), e.shape[0], dtype=torch.long).scatter_reduce(
+        0, first, torch.arange(e.shape[0]), "amin")
+    return Graphs(e[pick], w[pick], torch.tensor([0, n]))
+
+
+def mesh_graph(meshes: Meshes, weights: str = "uniform", sigma: Optional[float] = None) -> Graphs:
+    """The edge graphs of a mesh batch (faces are only used to find the edges).
+
+    Args:
+        meshes: batch of B meshes.
+        weights: ``"uniform"`` (``w = 1``), ``"cotan"`` (``(cot a + cot b) / 2`` clamped at 0,
+            so obtuse pairs drop their edge), ``"scale_umbrella"`` (``1 / |e|``) or ``"kernel"``
+            (``exp(-|e|² / sigma²)``, ``sigma`` default the mean edge length), the symmetric
+            weights of :func:`torchsurf.ops.halfedge_weights`.
+
+    Returns:
+        :class:`Graphs` with B graphs; edges of weight 0 are left out.
+    """
+    from ..ops.laplacian import halfedge_weights
+
+    check_meshes(meshes, "mesh_graph")
+    if weights not in MESH_WEIGHTS:
+        raise InputError(f"mesh graph weights must be one of {MESH_WEIGHTS}, got {weights!r}")
+    w = halfedge_weights(meshes, weights, sigma, clamp_negative=True)[0::2]  # symmetric: one per edge
+    keep = w > 0
+    return Graphs(meshes.topology.edges[keep], w[keep].detach(), meshes.topology.vertex_ptr.clone())
+
+
+def grid_graph(ny: int, nx: Optional[int] = None, diagonal: Optional[str] = None, image: Optional[Tensor] = None,
+               sigma: float = 0.1, dtype=torch.float64) -> Graphs:
+    """The graph of an ``ny x nx`` vertex grid (pixel ``(y, x)`` is vertex ``y * nx + x``).
+
+    Args:
+        diagonal: ``None`` (4-neighbour grid) or ``"parallel"``: every cell also gets its
+            ``(y, x) - (y+1, x+1)`` diagonal, the triangulated square of the thesis's Tables
+            4.1 and Fig 4.5 (15 x 15: 225 vertices, 616 edges, spec §6.1).
+        image: optional ``(ny, nx)`` intensities; weights ``exp(-(I_i - I_j)² / sigma²)``
+            instead of 1.
+
+    Returns:
+        :class:`Graphs` with one graph.
+    """
+    nx = ny if nx is None else nx
+    if ny < 1 or nx < 1 or ny * nx < 2:
+        raise InputError(f"grid_graph needs at least two vertices, got {ny} x {nx}")
+    if diagonal not in DIAGONALS:
+        raise InputError(f"diagonal must be one of {DIAGONALS}, got {diagonal!r}")
+    idx = torch.arange(ny * nx).reshape(ny, nx)
+    pairs = [(idx[:, :-1], idx[:, 1:]), (idx[:-1, :], idx[1:, :])]
+    if diagonal == "parallel":
+        pairs.append((idx[:-1, :-1], idx[1:, 1:]))
+    edges = torch.cat([torch.stack([a.reshape(-1), b.reshape(-1)], 1) for a, b in pairs])
+    if image is None:
+        w = torch.ones(edges.shape[0], dtype=dtype)
+    else:
+        img = torch.as_tensor(image, dtype=dtype)
+        if img.shape != (ny, nx):
+            raise InputError(f"image must be ({ny}, {nx}), got {tuple(img.shape)}")
+        flat = img.reshape(-1)
+        w = torch.exp(-((flat[edges[:, 0]] - flat[edges[:, 1]]) / sigma) ** 2)
+    return Graphs(edges, w, torch.tensor([0, ny * nx]))
+
+
+def knn_graph(points: Tensor, k: int = 8, sigma: Optional[float] = None) -> Graphs:
+    """Symmetrised k-nearest-neighbour graph of a point set ``(N, d)``, Gaussian weights
+    ``exp(-|x_i - x_j|² / sigma²)`` (``sigma`` default: the mean neighbour distance)."""
+    x = torch.as_tensor(points)
+    if x.dim() != 2 or x.shape[0] <= k or k < 1:
+        raise InputError(f"knn_graph needs (N, d) points with N > k >= 1, got {tuple(x.shape)} and k={k}")
+    d = torch.cdist(x, x)
+    d.fill_diagonal_(float("inf"))
+    dist, nbr = d.topk(k, dim=1, largest=False)
+    s = float(dist.mean()) if sigma is None else sigma
+    rows = torch.arange(x.shape[0]).repeat_interleave(k)
+    edges = torch.stack([rows, nbr.reshape(-1)], 1)
+    return edge_list_graph(edges, torch.exp(-(dist.reshape(-1) / s) ** 2), x.shape[0], x.dtype)

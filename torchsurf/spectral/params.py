@@ -1,0 +1,107 @@
+"""Parameters of the p-eigensolvers and of p-spectral segmentation, and the named presets
+(``configs/segment.yaml`` holds the ``"segment"`` preset)."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Optional
+
+from ..config import parameter_source, typed_fields
+from ..errors import InputError
+from .graphs import MESH_WEIGHTS
+
+METHODS = ("admm", "pgd")
+PRECONDITIONERS = ("none", "degree")
+
+
+@dataclass(frozen=True)
+class SpectralParams:
+    """Settings of :func:`~torchsurf.spectral.p_eigenpairs` and :func:`~torchsurf.spectral.segment`.
+
+    Attributes:
+        method: ``"admm"`` (M-ADMM, Algorithm 4) or ``"pgd"`` (M-PGD, Algorithm 2).
+        tol, max_iter: stop rule per eigenvector (relative change (4.49); M-ADMM also the
+            primal residual). Thesis caps: 1e4 (M-ADMM), 5e5 (M-PGD); Tol not given.
+        seed: seed of the Gaussian starts (eigenvector ``j`` uses ``seed + j``).
+        alpha: M-PGD step (the thesis hand-tunes it in ``[1e-4, 1e-1]``).
+        line_search: M-PGD Armijo backtracking (off in the thesis).
+        precondition: M-PGD diagonal preconditioner, ``"none"`` or ``"degree"`` (not in the thesis).
+        renormalize: M-PGD rescales ``t`` to ``||t||_q = 1`` every step.
+        beta: M-ADMM penalty (thesis 5).
+        sq_alpha, sq_tol, sq_max_iter: Sq-GPM (q-sphere projection) step and stop rule.
+        p: exponent of the segmentation eigenvectors.
+        k: number of segments.
+        n_eigs: eigenvectors ``f^(2..n_eigs)`` of the embedding (``None``: ``k``).
+        weights: mesh graph weights (:func:`~torchsurf.spectral.mesh_graph`).
+        kmeans_restarts, kmeans_iter: k-means (k-means++ seeding) on the embedding.
+    """
+
+    method: str = "admm"
+    tol: float = 1e-8
+    max_iter: int = 10000
+    seed: int = 0
+    alpha: float = 0.05
+    line_search: bool = False
+    precondition: str = "none"
+    renormalize: bool = False
+    beta: float = 5.0
+    sq_alpha: float = 1.0
+    sq_tol: float = 1e-12
+    sq_max_iter: int = 100
+    p: float = 1.2
+    k: int = 2
+    n_eigs: Optional[int] = None
+    weights: str = "uniform"
+    kmeans_restarts: int = 10
+    kmeans_iter: int = 100
+
+    def __post_init__(self):
+        for name, allowed in (("method", METHODS), ("precondition", PRECONDITIONERS), ("weights", MESH_WEIGHTS)):
+            if getattr(self, name) not in allowed:
+                raise InputError(f"spectral parameter {name} must be one of {allowed}, got {getattr(self, name)!r}")
+        for name in ("alpha", "beta", "sq_alpha", "sq_tol"):
+            if not getattr(self, name) > 0:
+                raise InputError(f"spectral parameter {name} must be > 0, got {getattr(self, name)}")
+        if not self.tol >= 0:
+            raise InputError(f"spectral parameter tol must be >= 0, got {self.tol}")
+        if not self.p > 1:
+            raise InputError(f"spectral parameter p must be > 1, got {self.p}")
+        for name in ("max_iter", "sq_max_iter", "k", "kmeans_restarts", "kmeans_iter"):
+            if getattr(self, name) < 1:
+                raise InputError(f"spectral parameter {name} must be >= 1, got {getattr(self, name)}")
+        if self.k < 2:
+            raise InputError(f"spectral parameter k (segments) must be >= 2, got {self.k}")
+        if self.n_eigs is not None and self.n_eigs < 2:
+            raise InputError(f"spectral parameter n_eigs must be >= 2 or null, got {self.n_eigs}")
+
+    @property
+    def embedding_size(self) -> int:
+        """Number of eigenpairs computed for segmentation, the constant included."""
+        return self.k if self.n_eigs is None else self.n_eigs
+
+    def replace(self, **changes) -> SpectralParams:
+        """A copy with ``changes`` applied (validated)."""
+        return load_params(self, changes)
+
+
+#: Named presets; ``configs/segment.yaml`` equals ``PRESETS["segment"]``.
+PRESETS: dict[str, dict] = {
+    "segment": {"method": "admm", "p": 1.2, "k": 2, "weights": "uniform", "tol": 1e-6, "max_iter": 2000,
+                "beta": 5.0, "seed": 0},
+}
+
+
+def load_params(source: str | os.PathLike | Mapping | SpectralParams | None = None,
+                overrides: Mapping | None = None) -> SpectralParams:
+    """Parameters from a preset name, a YAML file, a mapping or a params object (``None``: the
+    defaults), then ``overrides``."""
+    if source is None:
+        base, where = {}, "params"
+    else:
+        base, where = parameter_source(source, SpectralParams, "spectral", PRESETS)
+    values = {**base, **(overrides or {})}
+    return SpectralParams(**typed_fields(SpectralParams, values, where, "spectral", kinds={"n_eigs": int},
+                                         nullable=("n_eigs",)))

@@ -1,0 +1,107 @@
+"""M-PGD (thesis Algorithm 2, spec §3): projected gradient descent on the transformed p-Rayleigh
+quotient ``R~_p(t)`` over the linear subspace ``{t : Psi^T t = 0}`` of the graph union.
+
+One :class:`PGDScheme` computes the next eigenvector of every graph of the batch at once (each
+with its own ``p`` and basis); the loop freezes each graph when its relative change
+``||t+ - t|| / ||t||`` falls below ``tol`` (4.49). Options beyond the thesis's fixed step, all
+off by default (spec §3.3-§3.4): Armijo backtracking, a diagonal (weighted-degree)
+preconditioner, renormalisation of ``t`` to ``||t||_q = 1`` after each step.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from ..loop import Scheme, State, item_sum
+from .graphs import Graphs
+from .plaplacian import check_exponent, transformed_rayleigh_gradient, transformed_rayleigh_quotient
+from .subspace import project_out
+
+
+def q_normalize(graphs: Graphs, u: Tensor, q: Tensor) -> Tensor:
+    """``(N,)`` ``u / ||u||_q`` per graph (``q`` ``(B,)``)."""
+    vb = graphs.vertex_batch
+    norm = item_sum(u.abs() ** q[vb], vb, len(graphs)) ** (1 / q)
+    return u / norm[vb]
+
+
+class PGDScheme(Scheme):
+    """Projected gradient ``t <- t - alpha P(M^{-1} P grad R~_p(t))`` with ``P = I - Psi Psi^T``.
+
+    State: ``t`` ``(N,)`` (packed over the graphs), ``step`` ``(B,)`` the last accepted step.
+
+    Args:
+        graphs: B graphs (the items).
+        p: ``(B,)`` exponents in ``(1, 2]`` (``> 2`` experimental: the chain-rule factor
+            ``|t|^(r-1)`` is evaluated at ``max(|t|, eps)``).
+        basis: ``(N, K)`` per-graph orthonormal basis of the transformed eigenvectors found so far.
+        t0: ``(N,)`` start, projected onto the subspace here.
+        alpha: step size (the largest trial step with ``line_search``).
+        line_search: Armijo backtracking on ``R~_p`` (trial ``min(2 step, alpha)``).
+        precondition: ``"none"`` or ``"degree"`` (``M = diag(sum_j w_ij^(p/2))`` / its mean).
+        renormalize: rescale ``t`` to ``||t||_q = 1`` after each step (``R~`` is scale invariant).
+    """
+
+    main_key = "t"
+
+    def __init__(self, graphs: Graphs, p: Tensor, basis: Tensor, t0: Tensor, alpha: float = 0.05,
+                 line_search: bool = False, precondition: str = "none", renormalize: bool = False,
+                 armijo_c1: float = 1e-4, shrink: float = 0.5, max_backtracks: int = 30, eps: float = 1e-12):
+        self.graphs, self.p, self.basis = graphs, check_exponent(graphs, p), basis
+        self.n_items = len(graphs)
+        self.vb = graphs.vertex_batch
+        self.q = self.p / (self.p - 1)
+        self.t0 = q_normalize(graphs, project_out(basis, t0, self.vb, self.n_items), self.q)
+        self.alpha, self.line_search, self.renormalize = alpha, line_search, renormalize
+        self.c1, self.shrink, self.max_backtracks = armijo_c1, shrink, max_backtracks
+        self.eps = eps if bool((self.p > 2).any()) else 0.0
+        self.precond = None
+        if precondition == "degree":
+            pe = self.p[graphs.edge_batch]
+            wp = graphs.weights ** (pe / 2)
+            deg = torch.zeros(graphs.n_verts, dtype=wp.dtype, device=wp.device) \
+                .index_add_(0, graphs.edges[:, 0], wp).index_add_(0, graphs.edges[:, 1], wp)
+            mean = item_sum(deg, self.vb, self.n_items) / graphs.num_verts_per_graph.to(deg)
+            self.precond = deg / mean[self.vb]
+
+    def item_index(self):
+        return {"t": self.vb}
+
+    def init(self) -> State:
+        return {"t": self.t0.clone(), "step": torch.full((self.n_items,), self.alpha, dtype=self.t0.dtype,
+                                                        device=self.t0.device)}
+
+    def _direction(self, t: Tensor) -> tuple[Tensor, Tensor]:
+        """Projected gradient ``Pg`` and descent direction ``d`` (``<Pg, d> >= 0``), ``(N,)`` each."""
+        g = project_out(self.basis, transformed_rayleigh_gradient(self.graphs, t, self.p, self.eps), self.vb,
+                        self.n_items)
+        if self.precond is None:
+            return g, g
+        return g, project_out(self.basis, g / self.precond, self.vb, self.n_items)
+
+    def step(self, state: State, active: Tensor) -> State:
+        t = state["t"]
+        g, d = self._direction(t)
+        if not self.line_search:
+            step = state["step"]
+            new = t - step[self.vb] * d
+        else:
+            step = torch.clamp(2 * state["step"], max=self.alpha)
+            R0 = transformed_rayleigh_quotient(self.graphs, t, self.p)
+            slope = item_sum(g * d, self.vb, self.n_items)
+            todo = torch.ones_like(active)
+            for _ in range(self.max_backtracks):
+                new = t - step[self.vb] * d
+                ok = transformed_rayleigh_quotient(self.graphs, new, self.p) <= R0 - self.c1 * step * slope
+                todo = todo & ~ok
+                if not bool(todo.any()):
+                    break
+                step = torch.where(todo, step * self.shrink, step)
+            new = t - step[self.vb] * d
+        if self.renormalize:
+            new = q_normalize(self.graphs, new, self.q)
+        return {"t": new, "step": step}
+
+    def energies(self, state: State) -> Tensor:
+        return transformed_rayleigh_quotient(self.graphs, state["t"], self.p)

@@ -1,0 +1,141 @@
+"""The two non-trivial sub-steps of M-ADMM (spec §4.4-§4.5): the projection onto the q-sphere
+(thesis Algorithm 3, "Sq-GPM") and the per-edge 2-D proximal map of
+``H_p(z) = |psi_p^{-1}(z_1) - psi_p^{-1}(z_2)|^p``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from ..loop import item_sum
+from .plaplacian import psi
+
+
+def project_q_sphere(c: Tensor, q: Tensor, owner: Tensor, n_items: int, alpha: float = 1.0,
+                     tol: float = 1e-12, max_iter: int = 100) -> Tensor:
+    """``(N,)`` a nearest point of ``c`` on ``S_q = {||y||_q = 1}`` per item (Algorithm 3).
+
+    Projected gradient on ``S_q`` from ``y = c / ||c||_q``: ``d`` is the tangent part of
+    ``y - c`` (normal ``psi_q(y)``, the thesis writes ``psi_p``, spec §2.5), then
+    ``y <- (y - alpha d) / ||y - alpha d||_q``, until the relative change of every item is
+    ``< tol``. ``q = 2`` is the closed form ``c / ||c||_2``.
+
+    Args:
+        c: ``(N,)`` packed points; q: ``(n_items,)`` exponents ``>= 2``; owner: ``(N,)`` item map.
+    """
+    qv = q[owner]
+
+    def normalise(y):
+        return y / (item_sum(y.abs() ** qv, owner, n_items) ** (1 / q))[owner]
+
+    y = normalise(c)
+    curved = (q != 2)[owner]
+    if not bool(curved.any()):
+        return y
+    for _ in range(max_iter):
+        gam = y - c
+        nu = psi(y, qv)
+        d = gam - nu * (item_sum(nu * gam, owner, n_items) / item_sum(nu * nu, owner, n_items))[owner]
+        new = torch.where(curved, normalise(y - alpha * d), y)
+        change = item_sum((new - y) ** 2, owner, n_items).sqrt() / item_sum(y * y, owner, n_items).sqrt()
+        y = new
+        if bool((change < tol).all()):
+            break
+    return y
+
+
+def _energy(z1: Tensor, z2: Tensor, a: Tensor, b: Tensor, gamma: Tensor, p: Tensor, q: Tensor) -> Tensor:
+    """``H_p(z) + gamma/2 |z - (a, b)|²`` elementwise."""
+    return (psi(z1, q) - psi(z2, q)).abs() ** p + 0.5 * gamma * ((z1 - a) ** 2 + (z2 - b) ** 2)
+
+
+def _root(c: Tensor, mu: Tensor, r: Tensor, steps: int) -> Tensor:
+    """The root ``x in [0, c]`` of ``x + mu x^(r-1) = c`` (increasing in ``x``) by bisection."""
+    lo, hi = torch.zeros_like(c + mu), (c + mu * 0)
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        above = mid + mu * mid ** (r - 1) > c
+        hi = torch.where(above, mid, hi)
+        lo = torch.where(above, lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def _newton_polish(z1, z2, a, b, gamma, p, r, q, iters: int):
+    """Damped Newton on ``grad E = 0`` in the cone ``z1 >= |z2|``; a step is kept only when it
+    lowers ``E`` (full or half step), so it never leaves the sampled basin for a worse one."""
+    E = _energy(z1, z2, a, b, gamma, p, q)
+    for _ in range(iters):
+        x = psi(z1, q) - psi(z2, q)
+        px, pxx = p * psi(x, p), p * (p - 1) * x.abs() ** (p - 2)
+        d1, d2 = r * z1.abs() ** (r - 1), r * z2.abs() ** (r - 1)
+        s1, s2 = r * (r - 1) * psi(z1, r - 1), r * (r - 1) * psi(z2, r - 1)  # d/dz of r|z|^(r-1)
+        g1, g2 = px * d1 + gamma * (z1 - a), -px * d2 + gamma * (z2 - b)
+        h11 = pxx * d1 * d1 + px * s1 + gamma
+        h22 = pxx * d2 * d2 - px * s2 + gamma
+        h12 = -pxx * d1 * d2
+        det = h11 * h22 - h12 * h12
+        ok = (det > 0) & (h11 > 0) & torch.isfinite(det)
+        safe = torch.where(ok, det, torch.ones_like(det))
+        n1 = torch.where(ok, (h22 * g1 - h12 * g2) / safe, torch.zeros_like(g1))
+        n2 = torch.where(ok, (h11 * g2 - h12 * g1) / safe, torch.zeros_like(g2))
+        for scale in (1.0, 0.5):
+            c1, c2 = z1 - scale * n1, z2 - scale * n2
+            Ec = _energy(c1, c2, a, b, gamma, p, q)
+            better = torch.isfinite(Ec) & (Ec < E) & (c1 >= c2.abs())
+            z1, z2, E = torch.where(better, c1, z1), torch.where(better, c2, z2), torch.where(better, Ec, E)
+    return z1, z2
+
+
+def edge_prox(v1: Tensor, v2: Tensor, gamma: Tensor, p: Tensor, n_angles: int = 32, n_mu: int = 48,
+              bisection_steps: int = 45, newton_steps: int = 8) -> tuple[Tensor, Tensor]:
+    """Per-edge ``argmin_z H_p(z) + gamma/2 |z - v|²`` (4.73), all inputs ``(M,)`` (``p`` in (1, 2]).
+
+    ``p = 2``: closed form ``z = v - (2 delta / gamma) (1, -1)``, ``delta = gamma (v1 - v2) / (gamma + 4)``.
+    Otherwise (spec §4.5): map ``v`` into the cone ``A >= |B|`` by the symmetries of ``H_p``,
+    sample the stationarity curve ``C_p`` by its two explicit families -- the upper branch
+    (``z2 >= 0``) in polar form ``rho(theta)``, the lower branch (``z2 <= 0``) by the multiplier
+    ``mu`` (two bisections) -- plus ``v`` and the bisector foot ``m (1, 1)``, keep the lowest
+    energy (the energy along the curve is multimodal), polish it by damped Newton and map back.
+    """
+    p = p.to(v1).expand_as(v1)
+    gamma = gamma.to(v1).expand_as(v1)
+    lin = (p == 2)
+    d = gamma * (v1 - v2) / (gamma + 4)
+    lin1, lin2 = v1 - 2 * d / gamma, v2 + 2 * d / gamma
+    if bool(lin.all()):
+        return lin1, lin2
+    # symmetry reduction (4.75): the map is an involution, applied again to the solution
+    swap = v2.abs() > v1.abs()
+    a0, b0 = torch.where(swap, v2, v1), torch.where(swap, v1, v2)
+    neg = a0 < 0
+    a, b = torch.where(neg, -a0, a0), torch.where(neg, -b0, b0)
+    pc = torch.where(lin, torch.full_like(p, 1.5), p)  # p = 2 entries take the closed form below
+    r, q = 1 / (pc - 1), pc / (pc - 1)
+    col = (a[:, None], b[:, None], gamma[:, None], pc[:, None], q[:, None])
+    # upper branch, theta in (0, pi/4]: uniform angles plus angles clustering at z2 = B
+    tau = torch.cat([torch.linspace(1 / 16, 1, 16, dtype=a.dtype), torch.logspace(-10, -1, 16, dtype=a.dtype)])
+    th = torch.cat([torch.linspace(1e-6, math.pi / 4, n_angles, dtype=a.dtype).expand(a.shape[0], -1),
+                    torch.atan2(b.clamp_min(0)[:, None], tau.to(a.device) * a[:, None])], 1)
+    cs, sn, rr = torch.cos(th), torch.sin(th), r[:, None]
+    rho = (sn ** (rr - 1) * a[:, None] + cs ** (rr - 1) * b[:, None]) / (cs ** (rr - 1) * sn + sn ** (rr - 1) * cs)
+    u1, u2 = rho * cs, rho * sn
+    Eu = torch.where(rho >= 0, _energy(u1, u2, *col), torch.full_like(rho, float("inf")))
+    # lower branch (B < 0): z1 + mu z1^(r-1) = A, w + mu w^(r-1) = |B|, z2 = -w, mu = 10^[-14, 14]
+    mu = torch.logspace(-14, 14, n_mu, dtype=a.dtype, device=a.device)[None, :, None]
+    cc = torch.stack([a, b.clamp_max(0).abs()], 1)[:, None, :]
+    roots = _root(cc, mu, rr[:, :, None], bisection_steps)
+    l1, l2 = roots[..., 0], -roots[..., 1]
+    El = torch.where((b < 0)[:, None], _energy(l1, l2, *col), torch.full_like(l1, float("inf")))
+    m = 0.5 * (a + b)
+    z1s = torch.cat([u1, l1, a[:, None], m[:, None]], 1)
+    z2s = torch.cat([u2, l2, b[:, None], m[:, None]], 1)
+    Es = torch.cat([Eu, El, _energy(a, b, a, b, gamma, pc, q)[:, None], _energy(m, m, a, b, gamma, pc, q)[:, None]], 1)
+    best = Es.nan_to_num(float("inf")).argmin(1, keepdim=True)
+    z1, z2 = z1s.gather(1, best)[:, 0], z2s.gather(1, best)[:, 0]
+    z1, z2 = _newton_polish(z1, z2, a, b, gamma, pc, r, q, newton_steps)
+    z1, z2 = torch.where(neg, -z1, z1), torch.where(neg, -z2, z2)
+    z1, z2 = torch.where(swap, z2, z1), torch.where(swap, z1, z2)
+    return torch.where(lin, lin1, z1), torch.where(lin, lin2, z2)
