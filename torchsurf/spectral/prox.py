@@ -52,20 +52,10 @@ def _energy(z1: Tensor, z2: Tensor, a: Tensor, b: Tensor, gamma: Tensor, p: Tens
     return (psi(z1, q) - psi(z2, q)).abs() ** p + 0.5 * gamma * ((z1 - a) ** 2 + (z2 - b) ** 2)
 
 
-def _root(c: Tensor, mu: Tensor, r: Tensor, steps: int) -> Tensor:
-    """The root ``x in [0, c]`` of ``x + mu x^(r-1) = c`` (increasing in ``x``) by bisection."""
-    lo, hi = torch.zeros_like(c + mu), (c + mu * 0)
-    for _ in range(steps):
-        mid = 0.5 * (lo + hi)
-        above = mid + mu * mid ** (r - 1) > c
-        hi = torch.where(above, mid, hi)
-        lo = torch.where(above, lo, mid)
-    return 0.5 * (lo + hi)
-
-
 def _newton_polish(z1, z2, a, b, gamma, p, r, q, iters: int):
-    """Damped Newton on ``grad E = 0`` in the cone ``z1 >= |z2|``; a step is kept only when it
-    lowers ``E`` (full or half step), so it never leaves the sampled basin for a worse one."""
+    """Damped Newton on ``grad E = 0`` in the cone ``z1 >= |z2|`` (Hessian shifted to positive
+    definite where ``E`` is not convex); a step is kept only when it lowers ``E`` (full, half or
+    quarter step)."""
     E = _energy(z1, z2, a, b, gamma, p, q)
     for _ in range(iters):
         x = psi(z1, q) - psi(z2, q)
@@ -76,12 +66,16 @@ def _newton_polish(z1, z2, a, b, gamma, p, r, q, iters: int):
         h11 = pxx * d1 * d1 + px * s1 + gamma
         h22 = pxx * d2 * d2 - px * s2 + gamma
         h12 = -pxx * d1 * d2
+        # shift an indefinite Hessian to positive definite (E is non-convex)
+        low = 0.5 * (h11 + h22) - torch.sqrt(0.25 * (h11 - h22) ** 2 + h12 ** 2)
+        shift = torch.where(low > 0, torch.zeros_like(low), gamma - low)
+        h11, h22 = h11 + shift, h22 + shift
         det = h11 * h22 - h12 * h12
-        ok = (det > 0) & (h11 > 0) & torch.isfinite(det)
+        ok = (det > 0) & torch.isfinite(det)
         safe = torch.where(ok, det, torch.ones_like(det))
         n1 = torch.where(ok, (h22 * g1 - h12 * g2) / safe, torch.zeros_like(g1))
         n2 = torch.where(ok, (h11 * g2 - h12 * g1) / safe, torch.zeros_like(g2))
-        for scale in (1.0, 0.5):
+        for scale in (1.0, 0.5, 0.25):
             c1, c2 = z1 - scale * n1, z2 - scale * n2
             Ec = _energy(c1, c2, a, b, gamma, p, q)
             better = torch.isfinite(Ec) & (Ec < E) & (c1 >= c2.abs())
@@ -89,16 +83,31 @@ def _newton_polish(z1, z2, a, b, gamma, p, r, q, iters: int):
     return z1, z2
 
 
-def edge_prox(v1: Tensor, v2: Tensor, gamma: Tensor, p: Tensor, n_angles: int = 32, n_mu: int = 48,
-              bisection_steps: int = 45, newton_steps: int = 8) -> tuple[Tensor, Tensor]:
+def _polar_lower(a: Tensor, nb: Tensor, r: Tensor, tau: Tensor) -> tuple[Tensor, Tensor]:
+    """Lower branch of ``C_p`` (``z2 = -w <= 0``) in polar form ``z = rho (cos t, -sin t)``,
+    ``rho = (s^(r-1) A - c^(r-1) |B|) / (s^(r-1) c - c^(r-1) s)``, sampled over its angle range
+    from ``atan(|B|/A)`` (at ``v``) to ``atan((|B|/A)^(1/(r-1)))`` (at the origin). At ``r = 2``
+    the range is empty: the branch is the segment ``[0, v]``, sampled by the caller."""
+    ratio = (nb / a.clamp_min(1e-300)).clamp(0, 1)
+    t0, t1 = torch.atan(ratio), torch.atan(ratio ** (1 / (r - 1)))
+    th = t0[:, None] + tau[None, :] * (t1 - t0)[:, None]
+    cs, sn, rr = torch.cos(th), torch.sin(th), r[:, None]
+    rho = (sn ** (rr - 1) * a[:, None] - cs ** (rr - 1) * nb[:, None]) / (sn ** (rr - 1) * cs - cs ** (rr - 1) * sn)
+    return rho * cs, -rho * sn
+
+
+def edge_prox(v1: Tensor, v2: Tensor, gamma: Tensor, p: Tensor, z0: tuple[Tensor, Tensor] | None = None,
+              n_angles: int = 16, newton_steps: int = 8) -> tuple[Tensor, Tensor]:
     """Per-edge ``argmin_z H_p(z) + gamma/2 |z - v|²`` (4.73), all inputs ``(M,)`` (``p`` in (1, 2]).
 
     ``p = 2``: closed form ``z = v - (2 delta / gamma) (1, -1)``, ``delta = gamma (v1 - v2) / (gamma + 4)``.
     Otherwise (spec §4.5): map ``v`` into the cone ``A >= |B|`` by the symmetries of ``H_p``,
-    sample the stationarity curve ``C_p`` by its two explicit families -- the upper branch
-    (``z2 >= 0``) in polar form ``rho(theta)``, the lower branch (``z2 <= 0``) by the multiplier
-    ``mu`` (two bisections) -- plus ``v`` and the bisector foot ``m (1, 1)``, keep the lowest
-    energy (the energy along the curve is multimodal), polish it by damped Newton and map back.
+    sample the stationarity curve ``C_p`` by explicit families -- the upper branch (``z2 >= 0``)
+    ``rho(theta)`` at uniform angles and at angles clustering at both ends and at ``|z2| = |B|``, the lower branch
+    (``z2 <= 0``) in polar form over its angle range and the segment ``[0, v]`` -- plus ``v``,
+    the bisector foot ``m (1, 1)`` and the warm start ``z0`` (a previous solution), keep the
+    lowest energy (the energy along the curve is multimodal), polish it by damped Newton and
+    map back.
     """
     p = p.to(v1).expand_as(v1)
     gamma = gamma.to(v1).expand_as(v1)
@@ -109,33 +118,38 @@ def edge_prox(v1: Tensor, v2: Tensor, gamma: Tensor, p: Tensor, n_angles: int = 
         return lin1, lin2
     # symmetry reduction (4.75): the map is an involution, applied again to the solution
     swap = v2.abs() > v1.abs()
-    a0, b0 = torch.where(swap, v2, v1), torch.where(swap, v1, v2)
-    neg = a0 < 0
-    a, b = torch.where(neg, -a0, a0), torch.where(neg, -b0, b0)
+    neg = torch.where(swap, v2, v1) < 0
+
+    def to_cone(x1, x2):
+        y1, y2 = torch.where(swap, x2, x1), torch.where(swap, x1, x2)
+        return torch.where(neg, -y1, y1), torch.where(neg, -y2, y2)
+
+    a, b = to_cone(v1, v2)
     pc = torch.where(lin, torch.full_like(p, 1.5), p)  # p = 2 entries take the closed form below
     r, q = 1 / (pc - 1), pc / (pc - 1)
     col = (a[:, None], b[:, None], gamma[:, None], pc[:, None], q[:, None])
-    # upper branch, theta in (0, pi/4]: uniform angles plus angles clustering at z2 = B
-    tau = torch.cat([torch.linspace(1 / 16, 1, 16, dtype=a.dtype), torch.logspace(-10, -1, 16, dtype=a.dtype)])
-    th = torch.cat([torch.linspace(1e-6, math.pi / 4, n_angles, dtype=a.dtype).expand(a.shape[0], -1),
-                    torch.atan2(b.clamp_min(0)[:, None], tau.to(a.device) * a[:, None])], 1)
+    dt = a.dtype
+    tau = torch.cat([torch.linspace(0.05, 1, n_angles // 2, dtype=dt), torch.logspace(-10, -1.5, n_angles // 2, dtype=dt)])
+    ends = math.pi / 4 * torch.logspace(-9, -0.5, n_angles // 2, dtype=dt)
+    th = torch.cat([torch.linspace(1e-6, math.pi / 4, n_angles, dtype=dt), ends, math.pi / 4 - ends]).expand(a.shape[0], -1)
+    th = torch.cat([th, torch.atan2(b.abs()[:, None], tau * a[:, None]).clamp_min(1e-12)], 1)
     cs, sn, rr = torch.cos(th), torch.sin(th), r[:, None]
     rho = (sn ** (rr - 1) * a[:, None] + cs ** (rr - 1) * b[:, None]) / (cs ** (rr - 1) * sn + sn ** (rr - 1) * cs)
     u1, u2 = rho * cs, rho * sn
-    Eu = torch.where(rho >= 0, _energy(u1, u2, *col), torch.full_like(rho, float("inf")))
-    # lower branch (B < 0): z1 + mu z1^(r-1) = A, w + mu w^(r-1) = |B|, z2 = -w, mu = 10^[-14, 14]
-    mu = torch.logspace(-14, 14, n_mu, dtype=a.dtype, device=a.device)[None, :, None]
-    cc = torch.stack([a, b.clamp_max(0).abs()], 1)[:, None, :]
-    roots = _root(cc, mu, rr[:, :, None], bisection_steps)
-    l1, l2 = roots[..., 0], -roots[..., 1]
-    El = torch.where((b < 0)[:, None], _energy(l1, l2, *col), torch.full_like(l1, float("inf")))
-    m = 0.5 * (a + b)
-    z1s = torch.cat([u1, l1, a[:, None], m[:, None]], 1)
-    z2s = torch.cat([u2, l2, b[:, None], m[:, None]], 1)
-    Es = torch.cat([Eu, El, _energy(a, b, a, b, gamma, pc, q)[:, None], _energy(m, m, a, b, gamma, pc, q)[:, None]], 1)
+    lower = (b < 0)[:, None]
+    l1, l2 = _polar_lower(a, b.clamp_max(0).abs(), r, torch.cat([tau, 1 - tau]))
+    lam = torch.linspace(0, 1, n_angles, dtype=dt)
+    s1, s2 = lam * a[:, None], lam * b[:, None]
+    m = 0.5 * (a + b)[:, None]
+    yes = torch.ones_like(s1, dtype=torch.bool)
+    families = [(u1, u2, rho >= 0), (l1, l2, lower & (l1 >= 0) & (l1 <= a[:, None]) & (l2 <= 0)),
+                (s1, s2, yes), (m, m, yes[:, :1])]
+    if z0 is not None:
+        families.append((*(w[:, None] for w in to_cone(*z0)), yes[:, :1]))
+    z1s, z2s, valid = (torch.cat(parts, 1) for parts in zip(*families))
+    Es = torch.where(valid, _energy(z1s, z2s, *col), torch.full_like(z1s, float("inf")))
     best = Es.nan_to_num(float("inf")).argmin(1, keepdim=True)
     z1, z2 = z1s.gather(1, best)[:, 0], z2s.gather(1, best)[:, 0]
     z1, z2 = _newton_polish(z1, z2, a, b, gamma, pc, r, q, newton_steps)
-    z1, z2 = torch.where(neg, -z1, z1), torch.where(neg, -z2, z2)
-    z1, z2 = torch.where(swap, z2, z1), torch.where(swap, z1, z2)
+    z1, z2 = to_cone(z1, z2)
     return torch.where(lin, lin1, z1), torch.where(lin, lin2, z2)
