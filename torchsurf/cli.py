@@ -1,7 +1,7 @@
 """``torchsurf`` command line: mesh info, the demo, restoration and texture transfer.
 
 Commands: ``info`` (mesh report), ``demo`` (the built-in default job), the restoration commands
-``denoise``, ``fill-holes`` and ``complete``, and ``transfer`` (geometric texture transfer).
+``denoise``, ``fill-holes`` and ``complete``, ``transfer`` (geometric texture transfer) and ``segment`` (p-spectral segmentation).
 Bad input exits with status 2 and a single line on stderr, never a traceback.
 """
 
@@ -60,6 +60,30 @@ def _transfer(args) -> int:
 
     run_command(args)
     return 0
+
+
+def _segment(args) -> int:
+    from .spectral.commands import run_command
+
+    run_command(args)
+    return 0
+
+
+def _add_segment(sub) -> None:
+    seg = sub.add_parser("segment", help="p-spectral segmentation of a mesh into k parts (thesis ch. 4)")
+    seg.add_argument("mesh", help="input mesh (OBJ, PLY, STL, OFF)")
+    seg.add_argument("out", help="output stem: writes OUT.npy (labels) and OUT.ply (coloured mesh)")
+    seg.add_argument("--k", type=int, help="number of segments (default: the config's)")
+    seg.add_argument("--p", type=float, help="p-Laplacian exponent in (1, 2] (default: the config's)")
+    seg.add_argument("--method", choices=("admm", "pgd"), help="eigensolver (default: the config's)")
+    seg.add_argument("--config", metavar="FILE", help="preset name or YAML file (default: segment; configs/segment.yaml)")
+    seg.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                     help="override one parameter, e.g. --set weights=cotan (repeatable)")
+    seg.add_argument("--report", metavar="JSON", help="write eigenvalues, RMSR, pOrth, iterations and time")
+    seg.add_argument("--render", metavar="PNG", help="write a picture of the mesh coloured by segment")
+    seg.add_argument("--overwrite", action="store_true", help="replace existing outputs (never an input)")
+    seg.add_argument("--quiet", action="store_true", help="no progress bar")
+    seg.set_defaults(func=_segment)
 
 
 def _add_restoration(sub, name: str, help_text: str, preset: str, inputs: tuple[str, ...]):
@@ -123,6 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
     gtt.add_argument("--overwrite", action="store_true", help="replace existing outputs (never an input)")
     gtt.add_argument("--quiet", action="store_true", help="no progress bar")
     gtt.set_defaults(func=_transfer)
+    _add_segment(sub)
     return parser
 
 

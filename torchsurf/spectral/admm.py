@@ -81,7 +81,7 @@ class ADMMScheme(Scheme):
         b = self.beta
         h = (state["g1"] - state["rho1"] / b) + self._select_adjoint(state["g2"] - state["rho2"] / b)
         t = project_out(self.dbasis, h / self.sqrt_d, self.vb, self.n_items) / self.sqrt_d
-        g1 = project_q_sphere(t + state["rho1"] / b, self.q, self.vb, self.n_items, **self.sq)
+        g1 = project_q_sphere(t + state["rho1"] / b, self.q, self.vb, self.n_items, state["g1"], **self.sq)
         st = self._select(t)
         s = st + state["rho2"] / b
         m = self.i.shape[0]

@@ -20,10 +20,10 @@ from ..errors import InputError
 from ..loop import run
 from .admm import ADMMScheme
 from .estimates import ols_eigenvalue, p_normalize, p_orthogonality
-from .graphs import Graphs
+from .graphs import Graphs, cat_graphs
 from .params import SpectralParams, load_params
 from .pgd import PGDScheme
-from .plaplacian import check_exponent, p_rayleigh_quotient, psi_inv
+from .plaplacian import check_exponent, p_rayleigh_quotient, psi, psi_inv
 from .subspace import append_orthonormal
 
 
@@ -78,15 +78,63 @@ def _scheme(graphs: Graphs, p: Tensor, basis: Tensor, dbasis: Tensor, t0: Tensor
 
 def p_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str | None = None,
                  progress: bool = False, starts: list[Tensor] | None = None, **overrides) -> EigenResult:
-    """The first ``k`` p-eigenpairs of every graph by the incremental scheme (M-PGD or M-ADMM).
+    """The first ``k`` p-eigenpairs of every graph (see :func:`incremental_eigenpairs`), from
+    random starts (``params.init = "random"``, the thesis) or by continuation in ``p``
+    (``"continuation"``, spec §7.6, not in the thesis): the eigenpairs are computed at ``p = 2``,
+    then at ``p`` lowered in steps of ``params.continuation_step`` down to each graph's ``p``,
+    each level started from the previous level's eigenvectors ``t0 = psi_p(f)`` (intermediate
+    levels run at most ``params.continuation_iter`` iterations). Same arguments and result as
+    :func:`incremental_eigenpairs`; ``EigenResult.iterations`` and ``seconds`` sum all levels.
+    """
+    prm = load_params(params, overrides)
+    pt = check_exponent(graphs, p)
+    if prm.init == "random" or starts is not None or bool((pt >= 2).all()):
+        return incremental_eigenpairs(graphs, pt, k, prm, progress, starts)
+    step = prm.continuation_step
+    schedules = []
+    for target in pt.tolist():
+        levels = [2.0] if target < 2 else []
+        while levels and levels[-1] - step > target + 1e-9:
+            levels.append(round(levels[-1] - step, 12))
+        schedules.append(levels + [target])
+    order = sorted({lv for sch in schedules for lv in sch}, reverse=True)
+    ptr = graphs.vertex_ptr.tolist()
+    F = [None] * len(graphs)
+    its = torch.zeros(len(graphs), k, dtype=torch.long)
+    secs = torch.zeros(k, dtype=graphs.dtype)
+    final: dict[int, tuple[EigenResult, int]] = {}
+    for level in order:
+        items = [b for b, sch in enumerate(schedules) if level in sch]
+        sub = cat_graphs([graphs[b] for b in items])
+        begin = None if F[items[0]] is None else [torch.cat([psi(F[b][:, j], level) for b in items]) for j in range(1, k)]
+        last = [schedules[b][-1] == level for b in items]
+        cap = prm.max_iter if all(last) else min(prm.max_iter, prm.continuation_iter)
+        res = incremental_eigenpairs(sub, level, k, prm.replace(max_iter=cap), progress, begin)
+        sub_ptr = sub.vertex_ptr.tolist()
+        for i, b in enumerate(items):
+            F[b] = res.f[sub_ptr[i]:sub_ptr[i + 1]]
+            its[b] += res.iterations[i]
+            if last[i]:
+                final[b] = (res, i)
+        secs += res.seconds
+    out = _assemble(graphs, pt, torch.cat([F[b] for b in range(len(graphs))]), its,
+                    torch.stack([final[b][0].converged[final[b][1]] for b in range(len(graphs))]), secs,
+                    [h for b in range(len(graphs)) for h in final[b][0].histories])
+    return out
+
+
+def incremental_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str | None = None,
+                           progress: bool = False, starts: list[Tensor] | None = None) -> EigenResult:
+    """The first ``k`` p-eigenpairs of every graph by the incremental scheme (M-PGD or M-ADMM)
+    from Gaussian (or given) starts.
 
     Args:
         graphs: B connected graphs.
         p: one exponent or ``(B,)`` per graph, in ``(1, 2]`` (M-PGD also accepts ``p > 2``,
             experimental, spec §8.1). Several ``p`` on one graph: ``graphs.repeat(n)``.
         k: number of eigenpairs including the constant ``f^(1)``.
-        params: :class:`SpectralParams`, a preset name, a mapping, a YAML file or ``None`` (defaults); ``overrides``
-            replace single fields (``method="pgd"``, ``max_iter=...``).
+        params: :class:`SpectralParams`, a preset name, a mapping, a YAML file or ``None`` (defaults);
+            for :func:`p_eigenpairs` keyword ``overrides`` replace single fields (``method="pgd"``).
         progress: tqdm bar per eigenvector.
         starts: optional ``k - 1`` packed ``(N,)`` starts (default: Gaussian from ``params.seed + j``).
 
@@ -96,7 +144,7 @@ def p_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str 
     Raises:
         InputError: ``k < 1``, ``p`` out of range, a disconnected or single-vertex graph.
     """
-    prm = load_params(params, overrides)
+    prm = load_params(params)
     pt = check_exponent(graphs, p)
     if prm.method == "admm" and bool((pt > 2).any()):
         raise InputError(f"M-ADMM needs p in (1, 2] (the prox of spec §4.5); got {pt.tolist()}; use method='pgd'")
@@ -135,10 +183,17 @@ def p_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str 
         iters.append(out.iterations)
         conv.append(out.converged)
         histories.append(out.history)
-    Fm = torch.stack(F, 1)
-    fits = [ols_eigenvalue(graphs, Fm[:, i], pt) for i in range(k)]
-    return EigenResult(f=Fm, p=pt, lam_rp=torch.stack([p_rayleigh_quotient(graphs, Fm[:, i], pt) for i in range(k)], 1),
+    return _assemble(graphs, pt, torch.stack(F, 1), torch.stack(iters, 1), torch.stack(conv, 1),
+                     torch.tensor(seconds), histories)
+
+
+def _assemble(graphs: Graphs, p: Tensor, F: Tensor, iterations: Tensor, converged: Tensor, seconds: Tensor,
+              histories: list) -> EigenResult:
+    """:class:`EigenResult` of the eigenvectors ``F`` ``(N, K)``: estimates and pOrth."""
+    K = F.shape[1]
+    fits = [ols_eigenvalue(graphs, F[:, i], p) for i in range(K)]
+    return EigenResult(f=F, p=p, lam_rp=torch.stack([p_rayleigh_quotient(graphs, F[:, i], p) for i in range(K)], 1),
                        lam_ols=torch.stack([a for a, _ in fits], 1), rmsr=torch.stack([b for _, b in fits], 1),
-                       porth=p_orthogonality(graphs, Fm, pt), iterations=torch.stack(iters, 1),
-                       converged=torch.stack(conv, 1), seconds=torch.tensor(seconds), histories=histories)
+                       porth=p_orthogonality(graphs, F, p), iterations=iterations, converged=converged,
+                       seconds=seconds, histories=histories)
 

@@ -14,6 +14,7 @@ from ..errors import InputError
 from .graphs import MESH_WEIGHTS
 
 METHODS = ("admm", "pgd")
+INITS = ("random", "continuation")
 PRECONDITIONERS = ("none", "degree")
 
 
@@ -26,6 +27,9 @@ class SpectralParams:
         tol, max_iter: stop rule per eigenvector (relative change (4.49); M-ADMM also the
             primal residual). Thesis caps: 1e4 (M-ADMM), 5e5 (M-PGD); Tol not given.
         seed: seed of the Gaussian starts (eigenvector ``j`` uses ``seed + j``).
+        init: ``"random"`` (Gaussian starts, the thesis) or ``"continuation"`` (from ``p = 2``
+            down to ``p`` in steps of ``continuation_step``, intermediate levels capped at
+            ``continuation_iter`` iterations; spec §7.6).
         alpha: M-PGD step (the thesis hand-tunes it in ``[1e-4, 1e-1]``).
         line_search: M-PGD Armijo backtracking (off in the thesis).
         precondition: M-PGD diagonal preconditioner, ``"none"`` or ``"degree"`` (not in the thesis).
@@ -43,6 +47,9 @@ class SpectralParams:
     tol: float = 1e-8
     max_iter: int = 10000
     seed: int = 0
+    init: str = "random"
+    continuation_step: float = 0.1
+    continuation_iter: int = 300
     alpha: float = 0.05
     line_search: bool = False
     precondition: str = "none"
@@ -59,17 +66,17 @@ class SpectralParams:
     kmeans_iter: int = 100
 
     def __post_init__(self):
-        for name, allowed in (("method", METHODS), ("precondition", PRECONDITIONERS), ("weights", MESH_WEIGHTS)):
+        for name, allowed in (("method", METHODS), ("init", INITS), ("precondition", PRECONDITIONERS), ("weights", MESH_WEIGHTS)):
             if getattr(self, name) not in allowed:
                 raise InputError(f"spectral parameter {name} must be one of {allowed}, got {getattr(self, name)!r}")
-        for name in ("alpha", "beta", "sq_alpha", "sq_tol"):
+        for name in ("alpha", "beta", "sq_alpha", "sq_tol", "continuation_step"):
             if not getattr(self, name) > 0:
                 raise InputError(f"spectral parameter {name} must be > 0, got {getattr(self, name)}")
         if not self.tol >= 0:
             raise InputError(f"spectral parameter tol must be >= 0, got {self.tol}")
         if not self.p > 1:
             raise InputError(f"spectral parameter p must be > 1, got {self.p}")
-        for name in ("max_iter", "sq_max_iter", "k", "kmeans_restarts", "kmeans_iter"):
+        for name in ("max_iter", "continuation_iter", "sq_max_iter", "k", "kmeans_restarts", "kmeans_iter"):
             if getattr(self, name) < 1:
                 raise InputError(f"spectral parameter {name} must be >= 1, got {getattr(self, name)}")
         if self.k < 2:

@@ -14,14 +14,16 @@ from ..loop import item_sum
 from .plaplacian import psi
 
 
-def project_q_sphere(c: Tensor, q: Tensor, owner: Tensor, n_items: int, alpha: float = 1.0,
-                     tol: float = 1e-12, max_iter: int = 100) -> Tensor:
-    """``(N,)`` a nearest point of ``c`` on ``S_q = {||y||_q = 1}`` per item (Algorithm 3).
+def project_q_sphere(c: Tensor, q: Tensor, owner: Tensor, n_items: int, y0: Tensor | None = None,
+                     alpha: float = 1.0, tol: float = 1e-12, max_iter: int = 100) -> Tensor:
+    """``(N,)`` a nearest point of ``c`` on ``S_q = {||y||_q = 1}`` per item (Algorithm 3, Sq-GPM).
 
-    Projected gradient on ``S_q`` from ``y = c / ||c||_q``: ``d`` is the tangent part of
-    ``y - c`` (normal ``psi_q(y)``, the thesis writes ``psi_p``, spec §2.5), then
-    ``y <- (y - alpha d) / ||y - alpha d||_q``, until the relative change of every item is
-    ``< tol``. ``q = 2`` is the closed form ``c / ||c||_2``.
+    Projected gradient on ``S_q`` from ``y0`` (a warm start, e.g. the previous ADMM ``g1``;
+    default ``c / ||c||_q``): ``d`` is the tangent part of ``y - c`` (normal ``psi_q(y)``; the
+    thesis writes ``psi_p``, spec §2.5), ``y <- (y - alpha d) / ||y - alpha d||_q``. A step that
+    does not bring ``y`` closer to ``c`` is refused and halves that item's ``alpha`` (the fixed
+    step ``alpha = 1`` cycles when ``c`` lies far from the sphere); stops when every item's
+    accepted relative change is ``< tol``. ``q = 2`` is the closed form ``c / ||c||_2``.
 
     Args:
         c: ``(N,)`` packed points; q: ``(n_items,)`` exponents ``>= 2``; owner: ``(N,)`` item map.
@@ -31,18 +33,26 @@ def project_q_sphere(c: Tensor, q: Tensor, owner: Tensor, n_items: int, alpha: f
     def normalise(y):
         return y / (item_sum(y.abs() ** qv, owner, n_items) ** (1 / q))[owner]
 
-    y = normalise(c)
-    curved = (q != 2)[owner]
+    curved = q != 2
+    y = normalise(c) if y0 is None or not bool(curved.any()) else torch.where(curved[owner], normalise(y0), normalise(c))
     if not bool(curved.any()):
         return y
+    step = torch.full_like(q, alpha)
+    dist = item_sum((y - c) ** 2, owner, n_items)
+    done = ~curved
     for _ in range(max_iter):
         gam = y - c
         nu = psi(y, qv)
         d = gam - nu * (item_sum(nu * gam, owner, n_items) / item_sum(nu * nu, owner, n_items))[owner]
-        new = torch.where(curved, normalise(y - alpha * d), y)
-        change = item_sum((new - y) ** 2, owner, n_items).sqrt() / item_sum(y * y, owner, n_items).sqrt()
-        y = new
-        if bool((change < tol).all()):
+        trial = normalise(y - step[owner] * d)
+        new_dist = item_sum((trial - c) ** 2, owner, n_items)
+        ok = (new_dist <= dist) & ~done
+        change = item_sum((trial - y) ** 2, owner, n_items).sqrt() / item_sum(y * y, owner, n_items).sqrt()
+        y = torch.where(ok[owner], trial, y)
+        dist = torch.where(ok, new_dist, dist)
+        done = done | (ok & (change < tol))
+        step = torch.where(ok | done, step, step / 2)
+        if bool(done.all()):
             break
     return y
 
