@@ -99,14 +99,14 @@ class Graphs:
         """``(N, N)`` coalesced sparse COO symmetric weight matrix ``W`` (block diagonal)."""
         idx = torch.cat([self.edges.T, self.edges.flip(1).T], 1)
         return torch.sparse_coo_tensor(idx, torch.cat([self.weights, self.weights]),
-                                       (self.n_verts, self.n_verts)).coalesce()
+                                       (self.n_verts, self.n_verts), check_invariants=False).coalesce()
 
     def laplacian(self) -> Tensor:
         """``(N, N)`` coalesced sparse COO combinatorial Laplacian ``D - W`` (the ``p = 2`` operator)."""
         W = self.adjacency()
         deg = torch.sparse.sum(W, 1).to_dense()
         diag = torch.arange(self.n_verts, device=self.device).expand(2, -1)
-        return (torch.sparse_coo_tensor(diag, deg, W.shape) - W).coalesce()
+        return (torch.sparse_coo_tensor(diag, deg, W.shape, check_invariants=False) - W).coalesce()
 
     def components(self) -> Tensor:
         """``(B,)`` long number of connected components of each graph (setup-time, on the CPU)."""

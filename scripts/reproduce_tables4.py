@@ -1,0 +1,143 @@
+"""Thesis ch. 4, Examples 1-2: graph p-Laplacian eigenpairs by M-PGD and M-ADMM beside the thesis.
+
+* Example 1 (Fig 4.5): p = 2, the first eight eigenpairs of the square graph beside scipy's
+  ``eigsh`` of ``D - W`` and the thesis's lambda_GT row. The graph (spec §6.1): a 15 x 15 vertex
+  grid, every cell cut by its (y, x)-(y+1, x+1) diagonal (all parallel), unit weights: 225
+  vertices, 616 edges; its ``D - W`` eigenvalues truncated to 4 decimals are the thesis's row.
+  Also on the 258-vertex octahedron sphere (unit weights).
+* Example 2 (Tables 4.1, 4.2): p in {1.8, 1.5, 1.2} on the square (f2-f4) and on the sphere
+  (f2, f6, f8), both methods, all p in one batch. Starts: continuation in p from p = 2 (spec
+  §7.6; the thesis's random starts are not given, and random starts stall at small p); the
+  thesis's sphere mesh is unknown (ours: the octahedron sphere, same vertex count), so Table
+  4.2 is a trend comparison.
+
+Prints lambda_OLS, lambda_Rp, RMSR, pOrth (at ||f||_p = 1) and iterations beside the thesis.
+Usage: ``python scripts/reproduce_tables4.py [--quick] [--threads N] [--only 1|2]``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import scipy.sparse as sp
+import torch
+from benchkit import parse_args
+from scipy.sparse.linalg import eigsh
+
+from torchsurf.spectral import grid_graph, mesh_graph, p_eigenpairs
+from torchsurf.spectral.examples import octahedron_sphere
+from torchsurf.structures import Meshes
+
+LAMBDA_GT = (0.0463, 0.1114, 0.1143, 0.2361, 0.3067, 0.3294, 0.4410)
+#: Table 4.1 (square) and 4.2 (sphere), copied from the spec: {p: {metric: (PGD..., ADMM...)}}
+TABLE41 = {
+    1.8: {"lam_ols": (0.0702935, 0.152202, 0.15915, 0.0706232, 0.152895, 0.159909),
+          "lam_rp": (0.0707049, 0.153215, 0.160195, 0.0706232, 0.152901, 0.159909),
+          "rmsr": (4.62e-4, 1.04e-3, 1.11e-3, 8.27e-8, 7.89e-5, 1.12e-6),
+          "porth": (8.86e-16, 2.04e-16, 9.33e-17, 1.45e-16, 1.86e-15, 1.92e-09),
+          "iters": (1e5, 1e5, 1e5, 1571, 1447, 1374)},
+    1.5: {"lam_ols": (0.125676, 0.232494, 0.250887, 0.129046, 0.238016, 0.321386),
+          "lam_rp": (0.129981, 0.241249, 0.261726, 0.129046, 0.238181, 0.272558),
+          "rmsr": (3.57e-3, 6.39e-3, 1.02e-2, 1.31e-4, 5.50e-6, 9.46e-4),
+          "porth": (9.37e-17, 1.47e-16, 5.16e-17, 1.84e-16, 1.60e-11, 1.84e-07),
+          "iters": (1e5, 1e5, 30681, 1398, 5e3, 1802)},
+    1.2: {"lam_ols": (0.214728, 0.351384, 0.375077, 0.220319, 0.34469, 0.396112),
+          "lam_rp": (0.220989, 0.359384, 0.398689, 0.220311, 0.356279, 0.393743),
+          "rmsr": (3.73e-2, 6.42e-2, 4.47e-2, 2.28e-3, 3.94e-2, 2.62e-2),
+          "porth": (1.02e-15, 4.31e-16, 1.75e-16, 2.44e-16, 2.23e-11, 1.17e-08),
+          "iters": (5e5, 5e5, 5e5, 1793, 5e3, 5e3)},
+}
+TABLE42 = {
+    1.8: {"lam_ols": (0.215205, 0.565198, 0.625266, 0.215883, 0.567494, 0.627531),
+          "lam_rp": (0.21605, 0.567618, 0.62815, 0.215879, 0.567275, 0.62683),
+          "rmsr": (1.38e-3, 3.74e-3, 4.28e-3, 4.22e-4, 2.24e-3, 2.87e-3),
+          "porth": (1.77e-15, 1.54e-15, 1.66e-15, 3.88e-16, 2.91e-7, 5.21e-7)},
+    1.5: {"lam_ols": (0.311952, 0.736322, 0.790814, 0.315339, 0.718229, 0.785175),
+          "lam_rp": (0.317441, 0.734007, 0.802354, 0.315302, 0.716472, 0.784318),
+          "rmsr": (1.46e-2, 4.14e-2, 3.21e-2, 1.59e-3, 6.89e-3, 6.52e-3),
+          "porth": (1.16e-15, 2.34e-15, 3.13e-15, 2.77e-16, 2.72e-7, 6.10e-7)},
+    1.2: {"lam_ols": (0.415395, 0.903748, 1.05252, 0.41965, 0.848454, 0.955792),
+          "lam_rp": (0.420532, 0.860773, 0.950283, 0.41854, 0.844079, 0.922103),
+          "rmsr": (5.11e-2, 1.32e-1, 1.62e-1, 2.77e-2, 4.88e-2, 8.67e-2),
+          "porth": (1.83e-15, 8.59e-16, 1.36e-15, 6.10e-16, 6.64e-7, 6.79e-7)},
+}
+PGD = dict(method="pgd", alpha=1.0, line_search=True, renormalize=True)
+ADMM = dict(method="admm", beta=5.0)
+
+
+def scipy_eigenvalues(graphs, k: int) -> np.ndarray:
+    L = graphs.laplacian()
+    i = L.indices().numpy()
+    A = sp.coo_matrix((L.values().numpy(), (i[0], i[1])), shape=L.shape).tocsc()
+    return np.sort(eigsh(A, k=k, sigma=-1e-3, which="LM")[0])
+
+
+def example1(name: str, graphs, iters: int) -> None:
+    ref = scipy_eigenvalues(graphs, 8)
+    print(f"\n== Example 1, p = 2, {name} ({graphs.n_verts} vertices, {graphs.edges.shape[0]} edges)")
+    print("eigsh      " + " ".join(f"{x:10.7f}" for x in ref[1:]))
+    if name == "square":
+        print("thesis GT  " + " ".join(f"{x:10.4f}" for x in LAMBDA_GT))
+        trunc = np.floor(ref[1:] * 1e4) / 1e4
+        print(f"eigsh truncated to 4 decimals equals the thesis row: {bool(np.allclose(trunc, LAMBDA_GT))}")
+    for label, kw in (("M-PGD", PGD), ("M-ADMM", ADMM)):
+        tic = time.perf_counter()
+        r = p_eigenpairs(graphs, 2.0, 8, max_iter=iters, tol=1e-13, **kw)
+        sec = time.perf_counter() - tic
+        err = (r.lam_rp[0, 1:].numpy() - ref[1:])
+        print(f"{label:7s} R_p " + " ".join(f"{x:10.7f}" for x in r.lam_rp[0, 1:].tolist()) + f"   ({sec:.1f} s)")
+        print(f"        |R_p - eigsh|  " + " ".join(f"{abs(x):.1e}" for x in err))
+        print(f"        |OLS - eigsh|  " + " ".join(f"{abs(x):.1e}" for x in r.lam_ols[0, 1:].numpy() - ref[1:]))
+        print(f"        RMSR           " + " ".join(f"{x:.1e}" for x in r.rmsr[0, 1:].tolist()))
+        print(f"        pOrth          " + " ".join(f"{x:.1e}" for x in r.porth[0, 1:].tolist()))
+        print(f"        iterations     " + " ".join(f"{x:7d}" for x in r.iterations[0, 1:].tolist()))
+
+
+def example2(name: str, graphs, columns: tuple[int, ...], table: dict, iters: int, level_iters: int) -> dict:
+    ps = torch.tensor(sorted(table, reverse=True), dtype=torch.float64)
+    K = max(columns) + 1
+    out = {}
+    print(f"\n== Example 2, {name}: eigenvectors f{', f'.join(str(c + 1) for c in columns)}, p in {ps.tolist()}")
+    for label, kw in (("M-PGD", PGD), ("M-ADMM", ADMM)):
+        tic = time.perf_counter()
+        r = p_eigenpairs(graphs.repeat(len(ps)), ps, K, init="continuation", continuation_iter=level_iters,
+                         max_iter=iters, tol=1e-12, **kw)
+        out[label] = r
+        print(f"-- {label}: {time.perf_counter() - tic:.1f} s (all p together)")
+        off = 0 if label == "M-PGD" else 3
+        for b, p in enumerate(ps.tolist()):
+            th = table[p]
+            for metric, fmt in (("lam_ols", "{:10.6f}"), ("lam_rp", "{:10.6f}"), ("rmsr", "{:10.2e}"), ("porth", "{:10.2e}")):
+                ours = getattr(r, metric)[b, list(columns)].tolist()
+                ref = th[metric][off:off + 3]
+                print(f"p={p:<4} {metric:7s} ours " + " ".join(fmt.format(x) for x in ours)
+                      + "   thesis " + " ".join(fmt.format(x) for x in ref))
+            print(f"p={p:<4} iters   ours " + " ".join(f"{x:10d}" for x in r.iterations[b, list(columns)].tolist())
+                  + ("   thesis " + " ".join(f"{x:10.0f}" for x in th["iters"][off:off + 3]) if "iters" in th else ""))
+    return out
+
+
+def main() -> None:
+    args = parse_args(__doc__, only=(int, 0, "run only Example 1 or 2 (0: both)"))
+    square = grid_graph(15, diagonal="parallel")
+    v, f = octahedron_sphere(3)
+    sphere = mesh_graph(Meshes([v], [f]))
+    p2_iters = 3000 if args.quick else 40000
+    if args.only in (0, 1):
+        example1("square", square, p2_iters)
+        example1("sphere", sphere, p2_iters)
+    if args.only in (0, 2):
+        iters, level = (500, 100) if args.quick else (5000, 400)
+        r = example2("square (Table 4.1)", square, (1, 2, 3), TABLE41, iters, level)
+        for b, p in enumerate(sorted(TABLE41, reverse=True)):
+            within = [abs(x / y - 1) for x, y in zip(r["M-ADMM"].lam_rp[b, 1:].tolist(), TABLE41[p]["lam_rp"][3:])]
+            print(f"p={p}: M-ADMM lambda_Rp relative to the thesis: " + " ".join(f"{x:.2%}" for x in within)
+                  + (" (f2 vs the spec's corrected 0.129296: "
+                     f"{abs(r['M-ADMM'].lam_rp[b, 1].item() / 0.129296 - 1):.3%})" if math.isclose(p, 1.5) else ""))
+        example2("sphere (Table 4.2)", sphere, (1, 5, 7), TABLE42, iters // 2, level // 2)
+
+
+if __name__ == "__main__":
+    main()
