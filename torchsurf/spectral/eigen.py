@@ -98,25 +98,27 @@ def p_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str 
             levels.append(round(levels[-1] - step, 12))
         schedules.append(levels + [target])
     order = sorted({lv for sch in schedules for lv in sch}, reverse=True)
-    ptr = graphs.vertex_ptr.tolist()
     F = [None] * len(graphs)
     its = torch.zeros(len(graphs), k, dtype=torch.long)
     secs = torch.zeros(k, dtype=graphs.dtype)
     final: dict[int, tuple[EigenResult, int]] = {}
     for level in order:
-        items = [b for b, sch in enumerate(schedules) if level in sch]
-        sub = cat_graphs([graphs[b] for b in items])
-        begin = None if F[items[0]] is None else [torch.cat([psi(F[b][:, j], level) for b in items]) for j in range(1, k)]
-        last = [schedules[b][-1] == level for b in items]
-        cap = prm.max_iter if all(last) else min(prm.max_iter, prm.continuation_iter)
-        res = incremental_eigenpairs(sub, level, k, prm.replace(max_iter=cap), progress, begin)
-        sub_ptr = sub.vertex_ptr.tolist()
-        for i, b in enumerate(items):
-            F[b] = res.f[sub_ptr[i]:sub_ptr[i + 1]]
-            its[b] += res.iterations[i]
-            if last[i]:
-                final[b] = (res, i)
-        secs += res.seconds
+        for final_level in (True, False):  # a graph's last level runs up to max_iter, earlier ones are capped
+            items = [b for b, sch in enumerate(schedules) if level in sch and (sch[-1] == level) == final_level]
+            if not items:
+                continue
+            sub = cat_graphs([graphs[b] for b in items])
+            begin = None if F[items[0]] is None else [torch.cat([psi(F[b][:, j], level) for b in items])
+                                                      for j in range(1, k)]
+            cap = prm.max_iter if final_level else min(prm.max_iter, prm.continuation_iter)
+            res = incremental_eigenpairs(sub, level, k, prm.replace(max_iter=cap), progress, begin)
+            sub_ptr = sub.vertex_ptr.tolist()
+            for i, b in enumerate(items):
+                F[b] = res.f[sub_ptr[i]:sub_ptr[i + 1]]
+                its[b] += res.iterations[i]
+                if final_level:
+                    final[b] = (res, i)
+            secs += res.seconds
     out = _assemble(graphs, pt, torch.cat([F[b] for b in range(len(graphs))]), its,
                     torch.stack([final[b][0].converged[final[b][1]] for b in range(len(graphs))]), secs,
                     [h for b in range(len(graphs)) for h in final[b][0].histories])

@@ -1,0 +1,78 @@
+"""p-eigenpairs by M-PGD and M-ADMM (thesis ch. 4): p = 2 against scipy, batching, Table 4.1."""
+
+import numpy as np
+import pytest
+import torch
+from scipy.sparse.linalg import eigsh
+
+from torchsurf.errors import InputError
+from torchsurf.spectral import cat_graphs, edge_list_graph, grid_graph, mesh_graph, p_eigenpairs
+from torchsurf.spectral.eigen import random_start
+from torchsurf.spectral.examples import octahedron_sphere
+from torchsurf.structures import Meshes
+
+PGD = dict(method="pgd", alpha=1.0, line_search=True, renormalize=True)
+
+
+def small_sphere():
+    v, f = octahedron_sphere(2)
+    return mesh_graph(Meshes([v], [f]))
+
+
+def reference(graphs, k):
+    return np.sort(eigsh(graphs.laplacian().to_dense().numpy(), k=k, sigma=-1e-3, which="LM")[0])
+
+
+@pytest.mark.parametrize("method,graph,k", [("pgd", "grid", 5), ("pgd", "sphere", 5), ("admm", "grid", 2),
+                                            ("admm", "sphere", 4)])
+def test_p2_eigenpairs_match_scipy(method, graph, k):
+    g = grid_graph(8, diagonal="parallel") if graph == "grid" else small_sphere()
+    kw = PGD if method == "pgd" else {"method": "admm"}
+    r = p_eigenpairs(g, 2.0, k, max_iter=4000, tol=1e-12, **kw)
+    ref = reference(g, k)
+    assert np.abs(r.lam_rp[0].numpy() - ref).max() < 1e-8
+    assert np.abs(r.lam_ols[0].numpy() - ref).max() < 1e-8
+    assert float(r.porth.max()) < 1e-12
+    # ||f||_p = 1 and the eigen-equation residual is small
+    assert torch.allclose(r.f.abs().pow(2).sum(0), torch.ones(k, dtype=torch.float64))
+    assert float(r.rmsr.max()) < 1e-5
+
+
+def test_batch_of_two_graphs_and_two_p_equals_separate_runs():
+    a, b = grid_graph(5, 6, diagonal="parallel"), small_sphere()
+    union = cat_graphs([a, b, a])
+    ps = torch.tensor([1.6, 1.8, 2.0], dtype=torch.float64)
+    starts = [torch.cat([random_start(a, 10 + j), random_start(b, 20 + j), random_start(a, 30 + j)]) for j in range(2)]
+    batch = p_eigenpairs(union, ps, 3, max_iter=300, tol=1e-9, starts=starts, **PGD)
+    ptr = union.vertex_ptr.tolist()
+    for i, g in enumerate((a, b, a)):
+        alone = p_eigenpairs(g, float(ps[i]), 3, max_iter=300, tol=1e-9,
+                             starts=[s[ptr[i]:ptr[i + 1]] for s in starts], **PGD)
+        torch.testing.assert_close(batch.f[ptr[i]:ptr[i + 1]], alone.f, rtol=0, atol=1e-10)
+        torch.testing.assert_close(batch.lam_rp[i], alone.lam_rp[0], rtol=0, atol=1e-12)
+        assert batch.iterations[i].tolist() == alone.iterations[0].tolist()
+
+
+def test_table_4_1_p15_f2_admm_on_the_square():
+    """Thesis Table 4.1, M-ADMM, p = 1.5, f2 (spec's corrected value 0.129296; thesis 0.129046
+    lies below the global minimum)."""
+    g = grid_graph(15, diagonal="parallel")
+    r = p_eigenpairs(g, 1.5, 2, method="admm", init="continuation", continuation_step=0.25,
+                     continuation_iter=300, max_iter=1500, tol=1e-10)
+    lam = float(r.lam_rp[0, 1])
+    assert abs(lam / 0.129296 - 1) < 1e-3
+    assert abs(float(r.lam_ols[0, 1]) / lam - 1) < 1e-2
+    assert float(r.porth[0, 1]) < 1e-6
+    assert float(r.rmsr[0, 1]) < 1e-3
+
+
+def test_bad_input():
+    g = grid_graph(4)
+    with pytest.raises(InputError, match="not connected"):
+        p_eigenpairs(edge_list_graph([[0, 1], [2, 3]]), 1.5, 2)
+    with pytest.raises(InputError, match="M-ADMM needs p in"):
+        p_eigenpairs(g, 3.0, 2, method="admm")
+    with pytest.raises(InputError, match="k must be an int"):
+        p_eigenpairs(g, 1.5, 0)
+    with pytest.raises(InputError, match="unknown spectral parameters"):
+        p_eigenpairs(g, 1.5, 2, bogus=1)
