@@ -63,8 +63,8 @@ TABLE42 = {
           "rmsr": (5.11e-2, 1.32e-1, 1.62e-1, 2.77e-2, 4.88e-2, 8.67e-2),
           "porth": (1.83e-15, 8.59e-16, 1.36e-15, 6.10e-16, 6.64e-7, 6.79e-7)},
 }
-PGD = dict(method="pgd", alpha=1.0, line_search=True, renormalize=True)
-ADMM = dict(method="admm", beta=5.0)
+PGD = {"method": "pgd", "alpha": 1.0, "line_search": True, "renormalize": True}
+ADMM = {"method": "admm", "beta": 5.0}
 
 
 def scipy_eigenvalues(graphs, k: int) -> np.ndarray:
@@ -88,11 +88,11 @@ def example1(name: str, graphs, iters: int) -> None:
         sec = time.perf_counter() - tic
         err = (r.lam_rp[0, 1:].numpy() - ref[1:])
         print(f"{label:7s} R_p " + " ".join(f"{x:10.7f}" for x in r.lam_rp[0, 1:].tolist()) + f"   ({sec:.1f} s)")
-        print(f"        |R_p - eigsh|  " + " ".join(f"{abs(x):.1e}" for x in err))
-        print(f"        |OLS - eigsh|  " + " ".join(f"{abs(x):.1e}" for x in r.lam_ols[0, 1:].numpy() - ref[1:]))
-        print(f"        RMSR           " + " ".join(f"{x:.1e}" for x in r.rmsr[0, 1:].tolist()))
-        print(f"        pOrth          " + " ".join(f"{x:.1e}" for x in r.porth[0, 1:].tolist()))
-        print(f"        iterations     " + " ".join(f"{x:7d}" for x in r.iterations[0, 1:].tolist()))
+        print("        |R_p - eigsh|  " + " ".join(f"{abs(x):.1e}" for x in err))
+        print("        |OLS - eigsh|  " + " ".join(f"{abs(x):.1e}" for x in r.lam_ols[0, 1:].numpy() - ref[1:]))
+        print("        RMSR           " + " ".join(f"{x:.1e}" for x in r.rmsr[0, 1:].tolist()))
+        print("        pOrth          " + " ".join(f"{x:.1e}" for x in r.porth[0, 1:].tolist()))
+        print("        iterations     " + " ".join(f"{x:7d}" for x in r.iterations[0, 1:].tolist()))
 
 
 def example2(name: str, graphs, columns: tuple[int, ...], table: dict, iters: int, level_iters: int) -> dict:

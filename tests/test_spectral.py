@@ -121,11 +121,11 @@ def test_edge_prox_matches_brute_force(p):
     z1, z2 = edge_prox(torch.as_tensor(v[:, 0]), torch.as_tensor(v[:, 1]), torch.as_tensor(gam),
                        torch.full((n,), p, dtype=torch.float64))
     for i in range(n):
-        def energy(z):
+        def energy(z, c=v[i], g=gam[i]):
             a = np.sign(z[0]) * abs(z[0]) ** (q - 1) - np.sign(z[1]) * abs(z[1]) ** (q - 1)
-            return abs(a) ** p + 0.5 * gam[i] * ((z[0] - v[i, 0]) ** 2 + (z[1] - v[i, 1]) ** 2)
+            return abs(a) ** p + 0.5 * g * ((z[0] - c[0]) ** 2 + (z[1] - c[1]) ** 2)
         starts = [v[i], [0, 0], [v[i].mean()] * 2, v[i] / 2, [v[i, 0], -v[i, 0]], [v[i, 1], -v[i, 1]]]
-        best = min(minimize(energy, s, method="Nelder-Mead", options=dict(xatol=1e-12, fatol=1e-15)).fun for s in starts)
+        best = min(minimize(energy, s, method="Nelder-Mead", options={"xatol": 1e-12, "fatol": 1e-15}).fun for s in starts)
         assert energy([float(z1[i]), float(z2[i])]) <= best * (1 + 1e-9) + 1e-15, (i, v[i], gam[i])
 
 

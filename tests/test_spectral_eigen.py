@@ -6,12 +6,18 @@ import torch
 from scipy.sparse.linalg import eigsh
 
 from torchsurf.errors import InputError
-from torchsurf.spectral import cat_graphs, edge_list_graph, grid_graph, mesh_graph, p_eigenpairs
+from torchsurf.spectral import (
+    cat_graphs,
+    edge_list_graph,
+    grid_graph,
+    mesh_graph,
+    p_eigenpairs,
+)
 from torchsurf.spectral.eigen import random_start
 from torchsurf.spectral.examples import octahedron_sphere
 from torchsurf.structures import Meshes
 
-PGD = dict(method="pgd", alpha=1.0, line_search=True, renormalize=True)
+PGD = {"method": "pgd", "alpha": 1.0, "line_search": True, "renormalize": True}
 
 
 def small_sphere():

@@ -7,15 +7,14 @@ from pathlib import Path
 import numpy as np
 import torch
 import yaml
+from conftest import run_cli
 
 from torchsurf.spectral import PRESETS, load_params
 from torchsurf.spectral.examples import dumbbell, three_lobes
 from torchsurf.spectral.segmentation import kmeans, segment
 from torchsurf.structures import Meshes, write_mesh
 
-from conftest import run_cli
-
-FAST = dict(method="pgd", continuation_step=0.4, continuation_iter=150, max_iter=400)
+FAST = {"method": "pgd", "continuation_step": 0.4, "continuation_iter": 150, "max_iter": 400}
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "segment.yaml"
 
 

@@ -10,13 +10,49 @@
 
 from .eigen import EigenResult, p_eigenpairs
 from .estimates import ols_eigenvalue, p_normalize, p_orthogonality
-from .graphs import Graphs, cat_graphs, edge_list_graph, grid_graph, knn_graph, mesh_graph
+from .graphs import (
+                         Graphs,
+                         cat_graphs,
+                         edge_list_graph,
+                         grid_graph,
+                         knn_graph,
+                         mesh_graph,
+)
 from .params import PRESETS, SpectralParams, load_params
-from .plaplacian import (p_energy, p_laplacian, p_norm_p, p_rayleigh_gradient, p_rayleigh_quotient, psi, psi_inv,
-                         transformed_rayleigh_gradient, transformed_rayleigh_quotient)
+from .plaplacian import (
+                         p_energy,
+                         p_laplacian,
+                         p_norm_p,
+                         p_rayleigh_gradient,
+                         p_rayleigh_quotient,
+                         psi,
+                         psi_inv,
+                         transformed_rayleigh_gradient,
+                         transformed_rayleigh_quotient,
+)
 
-__all__ = ["Graphs", "cat_graphs", "edge_list_graph", "grid_graph", "knn_graph", "mesh_graph",
-           "psi", "psi_inv", "p_laplacian", "p_energy", "p_norm_p", "p_rayleigh_quotient", "p_rayleigh_gradient",
-           "transformed_rayleigh_quotient", "transformed_rayleigh_gradient",
-           "ols_eigenvalue", "p_normalize", "p_orthogonality", "EigenResult", "p_eigenpairs",
-           "SpectralParams", "PRESETS", "load_params"]
+__all__ = [
+                         "PRESETS",
+                         "EigenResult",
+                         "Graphs",
+                         "SpectralParams",
+                         "cat_graphs",
+                         "edge_list_graph",
+                         "grid_graph",
+                         "knn_graph",
+                         "load_params",
+                         "mesh_graph",
+                         "ols_eigenvalue",
+                         "p_eigenpairs",
+                         "p_energy",
+                         "p_laplacian",
+                         "p_norm_p",
+                         "p_normalize",
+                         "p_orthogonality",
+                         "p_rayleigh_gradient",
+                         "p_rayleigh_quotient",
+                         "psi",
+                         "psi_inv",
+                         "transformed_rayleigh_gradient",
+                         "transformed_rayleigh_quotient",
+]

@@ -49,7 +49,7 @@ class ADMMScheme(Scheme):
         self.eb2 = torch.cat([self.eb, self.eb])
         self.q = self.p / (self.p - 1)
         self.beta = beta
-        self.sq = dict(alpha=sq_alpha, tol=sq_tol, max_iter=sq_max_iter)
+        self.sq = {"alpha": sq_alpha, "tol": sq_tol, "max_iter": sq_max_iter}
         self.prox = prox or {}
         self.sqrt_d = torch.sqrt(1 + graphs.valence().to(t0))
         self.i, self.j = graphs.edges[:, 0], graphs.edges[:, 1]

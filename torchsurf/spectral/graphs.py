@@ -11,8 +11,8 @@ non-negative geometric weights of a :class:`~torchsurf.structures.Meshes` batch)
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Optional, Sequence
 
 import torch
 from torch import Tensor
@@ -121,16 +121,16 @@ class Graphs:
         owner = self.vertex_batch.cpu()
         return torch.tensor([labels[owner == b].unique().numel() for b in range(len(self))])
 
-    def repeat(self, times: int) -> "Graphs":
+    def repeat(self, times: int) -> Graphs:
         """The batch repeated ``times`` times (e.g. one copy per value of ``p``)."""
         return cat_graphs([self] * times)
 
-    def __getitem__(self, b: int) -> "Graphs":
+    def __getitem__(self, b: int) -> Graphs:
         lo, hi = int(self.vertex_ptr[b]), int(self.vertex_ptr[b + 1])
         keep = self.edge_batch == b
         return Graphs(self.edges[keep] - lo, self.weights[keep], self.vertex_ptr.new_tensor([0, hi - lo]))
 
-    def to(self, device=None, dtype: Optional[torch.dtype] = None) -> "Graphs":
+    def to(self, device=None, dtype: torch.dtype | None = None) -> Graphs:
         return Graphs(self.edges.to(device), self.weights.to(device=device, dtype=dtype), self.vertex_ptr.to(device))
 
 
@@ -144,7 +144,7 @@ def cat_graphs(graphs: Sequence[Graphs]) -> Graphs:
     return Graphs(edges, torch.cat([g.weights for g in graphs]), ptr)
 
 
-def edge_list_graph(edges, weights=None, n_verts: Optional[int] = None, dtype=torch.float64) -> Graphs:
+def edge_list_graph(edges, weights=None, n_verts: int | None = None, dtype=torch.float64) -> Graphs:
     """One graph from an ``(M, 2)`` edge list (any order, duplicates and self loops dropped,
     duplicate weights must agree: the first is kept) and optional ``(M,)`` weights (default 1)."""
     e = torch.as_tensor(edges, dtype=torch.long)
@@ -160,7 +160,7 @@ def edge_list_graph(edges, weights=None, n_verts: Optional[int] = None, dtype=to
     return Graphs(e[pick], w[pick], torch.tensor([0, n]))
 
 
-def mesh_graph(meshes: Meshes, weights: str = "uniform", sigma: Optional[float] = None) -> Graphs:
+def mesh_graph(meshes: Meshes, weights: str = "uniform", sigma: float | None = None) -> Graphs:
     """The edge graphs of a mesh batch (faces are only used to find the edges).
 
     Args:
@@ -183,7 +183,7 @@ def mesh_graph(meshes: Meshes, weights: str = "uniform", sigma: Optional[float] 
     return Graphs(meshes.topology.edges[keep], w[keep].detach(), meshes.topology.vertex_ptr.clone())
 
 
-def grid_graph(ny: int, nx: Optional[int] = None, diagonal: Optional[str] = None, image: Optional[Tensor] = None,
+def grid_graph(ny: int, nx: int | None = None, diagonal: str | None = None, image: Tensor | None = None,
                sigma: float = 0.1, dtype=torch.float64) -> Graphs:
     """The graph of an ``ny x nx`` vertex grid (pixel ``(y, x)`` is vertex ``y * nx + x``).
 
@@ -218,7 +218,7 @@ def grid_graph(ny: int, nx: Optional[int] = None, diagonal: Optional[str] = None
     return Graphs(edges, w, torch.tensor([0, ny * nx]))
 
 
-def knn_graph(points: Tensor, k: int = 8, sigma: Optional[float] = None) -> Graphs:
+def knn_graph(points: Tensor, k: int = 8, sigma: float | None = None) -> Graphs:
     """Symmetrised k-nearest-neighbour graph of a point set ``(N, d)``, Gaussian weights
     ``exp(-|x_i - x_j|² / sigma²)`` (``sigma`` default: the mean neighbour distance)."""
     x = torch.as_tensor(points)

@@ -3,11 +3,9 @@
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Optional
 
 from ..config import parameter_source, typed_fields
 from ..errors import InputError
@@ -60,7 +58,7 @@ class SpectralParams:
     sq_max_iter: int = 100
     p: float = 1.2
     k: int = 2
-    n_eigs: Optional[int] = None
+    n_eigs: int | None = None
     weights: str = "uniform"
     kmeans_restarts: int = 10
     kmeans_iter: int = 100

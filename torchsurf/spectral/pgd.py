@@ -15,7 +15,11 @@ from torch import Tensor
 
 from ..loop import Scheme, State, item_sum
 from .graphs import Graphs
-from .plaplacian import check_exponent, transformed_rayleigh_gradient, transformed_rayleigh_quotient
+from .plaplacian import (
+    check_exponent,
+    transformed_rayleigh_gradient,
+    transformed_rayleigh_quotient,
+)
 from .subspace import project_out
 
 

@@ -15,8 +15,6 @@ graphs or several ``p`` on copies of one graph. Vertex functions are packed ``(N
 
 from __future__ import annotations
 
-from typing import Union
-
 import torch
 from torch import Tensor
 
@@ -24,7 +22,7 @@ from ..errors import InputError
 from ..loop import item_sum
 from .graphs import Graphs
 
-Exponent = Union[float, Tensor]
+Exponent = float | Tensor
 
 
 def psi(x: Tensor, p: Exponent) -> Tensor:
