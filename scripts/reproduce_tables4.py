@@ -12,7 +12,8 @@
   4.2 is a trend comparison.
 
 Prints lambda_OLS, lambda_Rp, RMSR, pOrth (at ||f||_p = 1) and iterations beside the thesis.
-Usage: ``python scripts/reproduce_tables4.py [--quick] [--threads N] [--only 1|2]``.
+Usage: ``python scripts/reproduce_tables4.py [--quick] [--threads N] [--only 1|41|42] [--iters N]
+[--level-iters N] [--step DP] [--methods pgd,admm]``.
 """
 
 from __future__ import annotations
@@ -74,7 +75,7 @@ def scipy_eigenvalues(graphs, k: int) -> np.ndarray:
     return np.sort(eigsh(A, k=k, sigma=-1e-3, which="LM")[0])
 
 
-def example1(name: str, graphs, iters: int) -> None:
+def example1(name: str, graphs, iters: int, betas: tuple[float, ...]) -> None:
     ref = scipy_eigenvalues(graphs, 8)
     print(f"\n== Example 1, p = 2, {name} ({graphs.n_verts} vertices, {graphs.edges.shape[0]} edges)")
     print("eigsh      " + " ".join(f"{x:10.7f}" for x in ref[1:]))
@@ -82,12 +83,13 @@ def example1(name: str, graphs, iters: int) -> None:
         print("thesis GT  " + " ".join(f"{x:10.4f}" for x in LAMBDA_GT))
         trunc = np.floor(ref[1:] * 1e4) / 1e4
         print(f"eigsh truncated to 4 decimals equals the thesis row: {bool(np.allclose(trunc, LAMBDA_GT))}")
-    for label, kw in (("M-PGD", PGD), ("M-ADMM", ADMM)):
+    runs = [("M-PGD", PGD)] + [(f"M-ADMM, beta {b:g}", {**ADMM, "beta": b}) for b in betas]
+    for label, kw in runs:
         tic = time.perf_counter()
         r = p_eigenpairs(graphs, 2.0, 8, max_iter=iters, tol=1e-13, **kw)
         sec = time.perf_counter() - tic
         err = (r.lam_rp[0, 1:].numpy() - ref[1:])
-        print(f"{label:7s} R_p " + " ".join(f"{x:10.7f}" for x in r.lam_rp[0, 1:].tolist()) + f"   ({sec:.1f} s)")
+        print(f"{label}\n        R_p  " + " ".join(f"{x:10.7f}" for x in r.lam_rp[0, 1:].tolist()) + f"   ({sec:.1f} s)")
         print("        |R_p - eigsh|  " + " ".join(f"{abs(x):.1e}" for x in err))
         print("        |OLS - eigsh|  " + " ".join(f"{abs(x):.1e}" for x in r.lam_ols[0, 1:].numpy() - ref[1:]))
         print("        RMSR           " + " ".join(f"{x:.1e}" for x in r.rmsr[0, 1:].tolist()))
@@ -95,15 +97,18 @@ def example1(name: str, graphs, iters: int) -> None:
         print("        iterations     " + " ".join(f"{x:7d}" for x in r.iterations[0, 1:].tolist()))
 
 
-def example2(name: str, graphs, columns: tuple[int, ...], table: dict, iters: int, level_iters: int) -> dict:
+def example2(name: str, graphs, columns: tuple[int, ...], table: dict, iters: int, level_iters: int, step: float,
+             methods: tuple[str, ...]) -> dict:
     ps = torch.tensor(sorted(table, reverse=True), dtype=torch.float64)
     K = max(columns) + 1
     out = {}
     print(f"\n== Example 2, {name}: eigenvectors f{', f'.join(str(c + 1) for c in columns)}, p in {ps.tolist()}")
     for label, kw in (("M-PGD", PGD), ("M-ADMM", ADMM)):
+        if kw["method"] not in methods:
+            continue
         tic = time.perf_counter()
         r = p_eigenpairs(graphs.repeat(len(ps)), ps, K, init="continuation", continuation_iter=level_iters,
-                         max_iter=iters, tol=1e-12, **kw)
+                         continuation_step=step, max_iter=iters, tol=1e-12, **kw)
         out[label] = r
         print(f"-- {label}: {time.perf_counter() - tic:.1f} s (all p together)")
         off = 0 if label == "M-PGD" else 3
@@ -120,23 +125,31 @@ def example2(name: str, graphs, columns: tuple[int, ...], table: dict, iters: in
 
 
 def main() -> None:
-    args = parse_args(__doc__, only=(int, 0, "run only Example 1 or 2 (0: both)"))
+    args = parse_args(__doc__, only=(int, 0, "run only Example 1 (1) or Table 4.1 (41) or 4.2 (42); 0: all"),
+                      iters=(int, 5000, "Example 2: iterations at the final p"),
+                      level_iters=(int, 400, "Example 2: iterations per intermediate p of the continuation"),
+                      step=(float, 0.1, "Example 2: continuation step in p"),
+                      methods=(str, "pgd,admm", "Example 2: comma list of methods"))
     square = grid_graph(15, diagonal="parallel")
     v, f = octahedron_sphere(3)
     sphere = mesh_graph(Meshes([v], [f]))
     p2_iters = 3000 if args.quick else 40000
+    iters, level = (500, 100) if args.quick else (args.iters, args.level_iters)
+    methods = tuple(args.methods.split(","))
     if args.only in (0, 1):
-        example1("square", square, p2_iters)
-        example1("sphere", sphere, p2_iters)
-    if args.only in (0, 2):
-        iters, level = (500, 100) if args.quick else (5000, 400)
-        r = example2("square (Table 4.1)", square, (1, 2, 3), TABLE41, iters, level)
-        for b, p in enumerate(sorted(TABLE41, reverse=True)):
-            within = [abs(x / y - 1) for x, y in zip(r["M-ADMM"].lam_rp[b, 1:].tolist(), TABLE41[p]["lam_rp"][3:])]
-            print(f"p={p}: M-ADMM lambda_Rp relative to the thesis: " + " ".join(f"{x:.2%}" for x in within)
-                  + (" (f2 vs the spec's corrected 0.129296: "
-                     f"{abs(r['M-ADMM'].lam_rp[b, 1].item() / 0.129296 - 1):.3%})" if math.isclose(p, 1.5) else ""))
-        example2("sphere (Table 4.2)", sphere, (1, 5, 7), TABLE42, iters // 2, level // 2)
+        example1("square", square, p2_iters, (5.0,))
+        example1("sphere", sphere, p2_iters, (5.0, 1.0))
+    if args.only in (0, 41):
+        r = example2("square (Table 4.1)", square, (1, 2, 3), TABLE41, iters, level, args.step, methods)
+        if "M-ADMM" in r:
+            for b, p in enumerate(sorted(TABLE41, reverse=True)):
+                lam = r["M-ADMM"].lam_rp[b, 1:].tolist()
+                within = [abs(x / y - 1) for x, y in zip(lam, TABLE41[p]["lam_rp"][3:])]
+                print(f"p={p}: M-ADMM lambda_Rp relative to the thesis: " + " ".join(f"{x:.2%}" for x in within)
+                      + (f" (f2 vs the spec's corrected 0.129296: {abs(lam[0] / 0.129296 - 1):.3%})"
+                         if math.isclose(p, 1.5) else ""))
+    if args.only in (0, 42):
+        example2("sphere (Table 4.2)", sphere, (1, 5, 7), TABLE42, iters, level, args.step, methods)
 
 
 if __name__ == "__main__":

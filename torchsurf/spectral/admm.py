@@ -5,7 +5,8 @@ Splitting (4.50)-(4.55): ``g1 = t``, ``g2 = S t`` (values at the first, then the
 every edge), ``F = indicator of the subspace``, ``G = indicator(S_q)(g1) + G_2(g2)`` with
 ``G_2 = sum_e w_e^(p/2) H_p(g2_e, g2_{e+m})`` (no ``1/p``: the scale ``beta = 5`` refers to).
 One iteration: the ``D``-weighted projection (t-step, ``D = I + S^T S = diag(1 + valence)``),
-Sq-GPM (g1), the per-edge proximal maps (g2) and the dual ascent.
+Sq-GPM (g1, warm-started at the previous ``g1``), the per-edge proximal maps (g2, the
+previous ``g2`` among the candidates) and the dual ascent.
 """
 
 from __future__ import annotations
@@ -85,7 +86,7 @@ class ADMMScheme(Scheme):
         st = self._select(t)
         s = st + state["rho2"] / b
         m = self.i.shape[0]
-        z1, z2 = edge_prox(s[:m], s[m:], self.gamma, self.pe, **self.prox)
+        z1, z2 = edge_prox(s[:m], s[m:], self.gamma, self.pe, (state["g2"][:m], state["g2"][m:]), **self.prox)
         g2 = torch.cat([z1, z2])
         return {"t": t, "g1": g1, "g2": g2, "rho1": state["rho1"] + b * (t - g1), "rho2": state["rho2"] + b * (st - g2)}
 
