@@ -13,7 +13,7 @@
 
 Prints lambda_OLS, lambda_Rp, RMSR, pOrth (at ||f||_p = 1) and iterations beside the thesis.
 Usage: ``python scripts/reproduce_tables4.py [--quick] [--threads N] [--only 1|41|42] [--iters N]
-[--level-iters N] [--step DP] [--methods pgd,admm]``.
+[--level_iters N] [--step DP] [--methods pgd,admm]``.
 """
 
 from __future__ import annotations

@@ -2,8 +2,8 @@
 
 The thesis shows that for small ``p`` the p-eigenfunctions become nearly piecewise constant on
 the parts of a shape, but gives no clustering step. Ours (an extension, as the spec suggests):
-k-means with k-means++ seeding on the rows of the embedding ``[f^(2), ..., f^(K)]``
-(``||f^(j)||_p = 1``), the best of several restarts by inertia.
+k-means with k-means++ seeding on the rows of the embedding ``[f^(2), ..., f^(K)]``, each
+column standardised (unit standard deviation), the best of several restarts by inertia.
 """
 
 from __future__ import annotations
