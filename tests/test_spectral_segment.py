@@ -5,10 +5,12 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 import yaml
 from conftest import run_cli
 
+from torchsurf.errors import InputError
 from torchsurf.spectral import PRESETS, load_params
 from torchsurf.spectral.examples import dumbbell, three_lobes
 from torchsurf.spectral.segmentation import kmeans, segment
@@ -75,16 +77,19 @@ def test_segment_cli(tmp_path):
         assert key in rep
     assert rep["p"] == 1.5 and rep["method"] == "pgd" and sum(rep["segment_sizes"]) == v.shape[0]
     assert png.stat().st_size > 0
-    again = run_cli("segment", mesh, out, "--k", 2)  # outputs exist, no --overwrite
-    assert again.returncode == 2 and len(again.stderr.strip().splitlines()) == 1 and "exists" in again.stderr
 
 
 def test_segment_cli_bad_input(tmp_path):
     v, f, _ = dumbbell(7, 6)
     mesh = tmp_path / "m.obj"
     write_mesh(mesh, v.numpy(), f.numpy())
-    for args, message in ((["--set", "weights=bogus"], "weights must be one of"), (["--p", "0.9"], "p must be > 1")):
+    (tmp_path / "o.npy").write_bytes(b"")
+    for args, message in (([], "exists"), (["--overwrite", "--p", "0.9"], "p must be > 1")):
         proc = run_cli("segment", mesh, tmp_path / "o", *args)
         assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
         assert message in proc.stderr
-    assert not (tmp_path / "o.npy").exists()
+    assert (tmp_path / "o.npy").read_bytes() == b""  # nothing written before the checks
+    with pytest.raises(InputError, match="weights must be one of"):
+        load_params("segment", {"weights": "bogus"})
+    with pytest.raises(InputError, match="unknown spectral parameters"):
+        load_params({"bogus": 1})
