@@ -81,23 +81,23 @@ def p_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str 
     """The first ``k`` p-eigenpairs of every graph (see :func:`incremental_eigenpairs`), from
     random starts (``params.init = "random"``, the thesis) or by continuation in ``p``
     (``"continuation"``, spec §7.6, not in the thesis): the eigenpairs are computed at ``p = 2``,
-    then at ``p`` lowered in steps of ``params.continuation_step`` down to each graph's ``p``,
+    then at ``p`` moved in steps of ``params.continuation_step`` to each graph's ``p``,
     each level started from the previous level's eigenvectors ``t0 = psi_p(f)`` (intermediate
     levels run at most ``params.continuation_iter`` iterations). Same arguments and result as
     :func:`incremental_eigenpairs`; ``EigenResult.iterations`` and ``seconds`` sum all levels.
     """
     prm = load_params(params, overrides)
     pt = check_exponent(graphs, p)
-    if prm.init == "random" or starts is not None or bool((pt >= 2).all()):
+    if prm.init == "random" or starts is not None or bool((pt == 2).all()):
         return incremental_eigenpairs(graphs, pt, k, prm, progress, starts)
-    step = prm.continuation_step
     schedules = []
     for target in pt.tolist():
-        levels = [2.0] if target < 2 else []
-        while levels and levels[-1] - step > target + 1e-9:
+        step = prm.continuation_step if target < 2 else -prm.continuation_step  # p > 2: upwards from 2
+        levels = [2.0] if target != 2 else []
+        while levels and (levels[-1] - step - target) * step > 1e-9:
             levels.append(round(levels[-1] - step, 12))
         schedules.append(levels + [target])
-    order = sorted({lv for sch in schedules for lv in sch}, reverse=True)
+    order = sorted({lv for sch in schedules for lv in sch}, key=lambda lv: abs(lv - 2))
     F = [None] * len(graphs)
     its = torch.zeros(len(graphs), k, dtype=torch.long)
     secs = torch.zeros(k, dtype=graphs.dtype)
