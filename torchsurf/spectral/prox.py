@@ -117,7 +117,9 @@ def edge_prox(v1: Tensor, v2: Tensor, gamma: Tensor, p: Tensor, z0: tuple[Tensor
     (``z2 <= 0``) in polar form over its angle range and the segment ``[0, v]`` -- plus ``v``,
     the bisector foot ``m (1, 1)`` and the warm start ``z0`` (a previous solution), keep the
     lowest energy (the energy along the curve is multimodal), polish it by damped Newton and
-    map back.
+    map back. Checked against multi-start Nelder-Mead for p in {1.2, 1.5, 1.7, 1.8, 1.95}
+    (excess energy <= 1e-14 relative); for p close to 1 (1.05) and |v| > 1 the sampling can miss
+    the minimiser.
     """
     p = p.to(v1).expand_as(v1)
     gamma = gamma.to(v1).expand_as(v1)
