@@ -126,11 +126,13 @@ class Graphs:
         return cat_graphs([self] * times)
 
     def __getitem__(self, b: int) -> Graphs:
+        """Graph ``b`` alone (vertex ids from 0)."""
         lo, hi = int(self.vertex_ptr[b]), int(self.vertex_ptr[b + 1])
         keep = self.edge_batch == b
         return Graphs(self.edges[keep] - lo, self.weights[keep], self.vertex_ptr.new_tensor([0, hi - lo]))
 
     def to(self, device=None, dtype: torch.dtype | None = None) -> Graphs:
+        """The batch on ``device`` with weights of ``dtype``."""
         return Graphs(self.edges.to(device), self.weights.to(device=device, dtype=dtype), self.vertex_ptr.to(device))
 
 
