@@ -152,14 +152,15 @@ def edge_list_graph(edges, weights=None, n_verts: int | None = None, dtype=torch
     e = torch.as_tensor(edges, dtype=torch.long)
     if e.dim() != 2 or e.shape[1] != 2:
         raise InputError(f"edges must be (M, 2), got {tuple(e.shape)}")
-    w = torch.ones(e.shape[0], dtype=dtype) if weights is None else torch.as_tensor(weights, dtype=dtype)
+    w = torch.ones(e.shape[0], dtype=dtype, device=e.device) if weights is None else \
+        torch.as_tensor(weights, dtype=dtype, device=e.device)
     n = int(e.max()) + 1 if n_verts is None else int(n_verts)
     keep = e[:, 0] != e[:, 1]
     e, w = torch.sort(e[keep], dim=1).values, w[keep]
     key, first = torch.unique(e[:, 0] * n + e[:, 1], return_inverse=True)
-    pick = torch.full((key.numel(),), e.shape[0], dtype=torch.long).scatter_reduce(
-        0, first, torch.arange(e.shape[0]), "amin")
-    return Graphs(e[pick], w[pick], torch.tensor([0, n]))
+    pick = torch.full((key.numel(),), e.shape[0], dtype=torch.long, device=e.device).scatter_reduce(
+        0, first, torch.arange(e.shape[0], device=e.device), "amin")
+    return Graphs(e[pick], w[pick], torch.tensor([0, n], device=e.device))
 
 
 def mesh_graph(meshes: Meshes, weights: str = "uniform", sigma: float | None = None) -> Graphs:
@@ -230,6 +231,6 @@ def knn_graph(points: Tensor, k: int = 8, sigma: float | None = None) -> Graphs:
     d.fill_diagonal_(float("inf"))
     dist, nbr = d.topk(k, dim=1, largest=False)
     s = float(dist.mean()) if sigma is None else sigma
-    rows = torch.arange(x.shape[0]).repeat_interleave(k)
+    rows = torch.arange(x.shape[0], device=x.device).repeat_interleave(k)
     edges = torch.stack([rows, nbr.reshape(-1)], 1)
     return edge_list_graph(edges, torch.exp(-(dist.reshape(-1) / s) ** 2), x.shape[0], x.dtype)

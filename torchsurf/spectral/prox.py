@@ -140,17 +140,17 @@ def edge_prox(v1: Tensor, v2: Tensor, gamma: Tensor, p: Tensor, z0: tuple[Tensor
     pc = torch.where(lin, torch.full_like(p, 1.5), p)  # p = 2 entries take the closed form below
     r, q = 1 / (pc - 1), pc / (pc - 1)
     col = (a[:, None], b[:, None], gamma[:, None], pc[:, None], q[:, None])
-    dt = a.dtype
-    tau = torch.cat([torch.linspace(0.05, 1, n_angles // 2, dtype=dt), torch.logspace(-10, -1.5, n_angles // 2, dtype=dt)])
-    ends = math.pi / 4 * torch.logspace(-9, -0.5, n_angles // 2, dtype=dt)
-    th = torch.cat([torch.linspace(1e-6, math.pi / 4, n_angles, dtype=dt), ends, math.pi / 4 - ends]).expand(a.shape[0], -1)
+    like = {"dtype": a.dtype, "device": a.device}
+    tau = torch.cat([torch.linspace(0.05, 1, n_angles // 2, **like), torch.logspace(-10, -1.5, n_angles // 2, **like)])
+    ends = math.pi / 4 * torch.logspace(-9, -0.5, n_angles // 2, **like)
+    th = torch.cat([torch.linspace(1e-6, math.pi / 4, n_angles, **like), ends, math.pi / 4 - ends]).expand(a.shape[0], -1)
     th = torch.cat([th, torch.atan2(b.abs()[:, None], tau * a[:, None]).clamp_min(1e-12)], 1)
     cs, sn, rr = torch.cos(th), torch.sin(th), r[:, None]
     rho = (sn ** (rr - 1) * a[:, None] + cs ** (rr - 1) * b[:, None]) / (cs ** (rr - 1) * sn + sn ** (rr - 1) * cs)
     u1, u2 = rho * cs, rho * sn
     lower = (b < 0)[:, None]
     l1, l2 = _polar_lower(a, b.clamp_max(0).abs(), r, torch.cat([tau, 1 - tau]))
-    lam = torch.linspace(0, 1, n_angles, dtype=dt)
+    lam = torch.linspace(0, 1, n_angles, **like)
     s1, s2 = lam * a[:, None], lam * b[:, None]
     m = 0.5 * (a + b)[:, None]
     yes = torch.ones_like(s1, dtype=torch.bool)
