@@ -11,8 +11,9 @@
   thesis's sphere mesh is unknown (ours: the octahedron sphere, same vertex count), so Table
   4.2 is a trend comparison.
 
-Prints lambda_OLS, lambda_Rp, RMSR, pOrth (at ||f||_p = 1) and iterations beside the thesis.
-Usage: ``python scripts/reproduce_tables4.py [--quick] [--threads N] [--only 1|41|42] [--iters N]
+Prints lambda_OLS, lambda_Rp, RMSR, pOrth (at ||f||_p = 1) and iterations beside the thesis, and
+(``--only 3``) the iterations each method needs for f2 to reach a given RMSR from one start.
+Usage: ``python scripts/reproduce_tables4.py [--quick] [--threads N] [--only 1|41|42|3] [--iters N]
 [--level_iters N] [--step DP] [--methods pgd,admm]``.
 """
 
@@ -27,8 +28,18 @@ import torch
 from benchkit import parse_args
 from scipy.sparse.linalg import eigsh
 
-from torchsurf.spectral import grid_graph, mesh_graph, p_eigenpairs
+from torchsurf.loop import Callback, run
+from torchsurf.spectral import (
+    grid_graph,
+    mesh_graph,
+    ols_eigenvalue,
+    p_eigenpairs,
+    psi,
+    psi_inv,
+)
+from torchsurf.spectral.admm import ADMMScheme
 from torchsurf.spectral.examples import octahedron_sphere
+from torchsurf.spectral.pgd import PGDScheme
 from torchsurf.structures import Meshes
 
 LAMBDA_GT = (0.0463, 0.1114, 0.1143, 0.2361, 0.3067, 0.3294, 0.4410)
@@ -124,8 +135,47 @@ def example2(name: str, graphs, columns: tuple[int, ...], table: dict, iters: in
     return out
 
 
+class RMSRStop(Callback):
+    """Stop once ``RMSR(psi_p^{-1}(t)) <= target`` (checked every ``every`` iterations)."""
+
+    def __init__(self, graphs, p: float, target: float, every: int = 25):
+        self.graphs, self.p, self.target, self.every, self.hit = graphs, p, target, every, None
+
+    def on_step(self, iteration, state, info):
+        if iteration % self.every:
+            return None
+        if float(ols_eigenvalue(self.graphs, psi_inv(state["t"], self.p), self.p)[1][0]) <= self.target:
+            self.hit = iteration
+            return True
+        return None
+
+
+def iterations_to_rmsr(graphs, cases, cap: int) -> None:
+    """Iterations each method needs for f2 to reach an RMSR, from the same start psi_p(f2 at p = 2)."""
+    print(f"\n== iterations to reach an RMSR, f2 on the square, start psi_p(eigsh f2), cap {cap}")
+    vec = eigsh(graphs.laplacian().to_dense().numpy(), k=2, sigma=-1e-3, which="LM")[1][:, 1]
+    ones = torch.ones(graphs.n_verts, dtype=torch.float64)
+    basis = ones[:, None] / math.sqrt(graphs.n_verts)
+    sqrt_d = torch.sqrt(1 + graphs.valence().double())
+    dbasis = (1 / sqrt_d / (1 / sqrt_d).norm())[:, None]
+    p_t = torch.tensor
+    for p, target in cases:
+        t0 = psi(torch.as_tensor(vec), p)
+        schemes = {"M-PGD, fixed alpha 0.05 (thesis)": PGDScheme(graphs, p_t([p]), basis, t0, alpha=0.05),
+                   "M-PGD, Armijo + renormalise": PGDScheme(graphs, p_t([p]), basis, t0, alpha=1.0, line_search=True,
+                                                            renormalize=True),
+                   "M-ADMM, beta 5 (thesis)": ADMMScheme(graphs, p_t([p]), dbasis, t0, beta=5.0)}
+        for label, scheme in schemes.items():
+            stop = RMSRStop(graphs, p, target)
+            tic = time.perf_counter()
+            run(scheme, max_iter=cap, tol=0.0, progress=False, callbacks=[stop])
+            hit = f"{stop.hit:6d}" if stop.hit else f">{cap}"
+            print(f"p={p:<4} RMSR <= {target:.0e}: {label:34s} {hit} iterations ({time.perf_counter() - tic:.1f} s)")
+
+
 def main() -> None:
-    args = parse_args(__doc__, only=(int, 0, "run only Example 1 (1) or Table 4.1 (41) or 4.2 (42); 0: all"),
+    args = parse_args(__doc__, only=(int, 0, ("run only Example 1 (1), Table 4.1 (41), 4.2 (42) or the iteration "
+                                         "comparison (3); 0: all")),
                       iters=(int, 5000, "Example 2: iterations at the final p"),
                       level_iters=(int, 400, "Example 2: iterations per intermediate p of the continuation"),
                       step=(float, 0.1, "Example 2: continuation step in p"),
@@ -148,6 +198,8 @@ def main() -> None:
                 print(f"p={p}: M-ADMM lambda_Rp relative to the thesis: " + " ".join(f"{x:.2%}" for x in within)
                       + (f" (f2 vs the spec's corrected 0.129296: {abs(lam[0] / 0.129296 - 1):.3%})"
                          if math.isclose(p, 1.5) else ""))
+    if args.only in (0, 3):
+        iterations_to_rmsr(square, ((1.8, 1e-6), (1.5, 1e-3), (1.2, 1e-2)), 500 if args.quick else 20000)
     if args.only in (0, 42):
         example2("sphere (Table 4.2)", sphere, (1, 5, 7), TABLE42, iters, level, args.step, methods)
 
