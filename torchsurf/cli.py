@@ -1,4 +1,4 @@
-"""``torchsurf`` command line: mesh info, the demo, restoration and texture transfer.
+"""``torchsurf`` command line: mesh info, the demo, restoration, texture transfer and segmentation.
 
 Commands: ``info`` (mesh report), ``demo`` (the built-in default job), the restoration commands
 ``denoise``, ``fill-holes`` and ``complete``, ``transfer`` (geometric texture transfer) and ``segment`` (p-spectral segmentation).
