@@ -119,10 +119,9 @@ def p_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str 
                 if final_level:
                     final[b] = (res, i)
             secs += res.seconds
-    out = _assemble(graphs, pt, torch.cat([F[b] for b in range(len(graphs))]), its,
-                    torch.stack([final[b][0].converged[final[b][1]] for b in range(len(graphs))]), secs,
-                    [h for b in range(len(graphs)) for h in final[b][0].histories])
-    return out
+    return _assemble(graphs, pt, torch.cat([F[b] for b in range(len(graphs))]), its,
+                     torch.stack([final[b][0].converged[final[b][1]] for b in range(len(graphs))]), secs,
+                     [h for b in range(len(graphs)) for h in final[b][0].histories])
 
 
 def incremental_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str | None = None,
