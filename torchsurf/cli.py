@@ -1,8 +1,10 @@
-"""``torchsurf`` command line: mesh info, the demo, restoration, texture transfer, osmosis, folder runs.
+"""``torchsurf`` command line: mesh info, the demo, restoration, texture transfer, segmentation,
+osmosis, folder runs.
 
 Commands: ``info`` (mesh report), ``demo`` (the built-in default job), the restoration commands
-``denoise``, ``fill-holes`` and ``complete``, ``transfer`` (geometric texture transfer), the
-``osmosis`` group (image osmosis) and ``batch`` (a task over a folder, optionally under torchrun).
+``denoise``, ``fill-holes`` and ``complete``, ``transfer`` (geometric texture transfer),
+``segment`` (p-spectral segmentation), the ``osmosis`` group (image osmosis) and ``batch`` (a
+task over a folder, optionally under torchrun).
 Bad input exits with status 2 and a single line on stderr, never a traceback.
 """
 
@@ -63,11 +65,35 @@ def _transfer(args) -> int:
     return 0
 
 
+def _segment(args) -> int:
+    from .spectral.commands import run_command
+
+    run_command(args)
+    return 0
+
+
 def _osmosis(args) -> int:
     from .osmosis.commands import run_command
 
     run_command(args)
     return 0
+
+
+def _add_segment(sub) -> None:
+    seg = sub.add_parser("segment", help="p-spectral segmentation of a mesh into k parts (thesis ch. 4)")
+    seg.add_argument("mesh", help="input mesh (OBJ, PLY, STL, OFF)")
+    seg.add_argument("out", help="output stem: writes OUT.npy (labels) and OUT.ply (coloured mesh)")
+    seg.add_argument("--k", type=int, help="number of segments (default: the config's)")
+    seg.add_argument("--p", type=float, help="p-Laplacian exponent in (1, 2] (default: the config's)")
+    seg.add_argument("--method", choices=("admm", "pgd"), help="eigensolver (default: the config's)")
+    seg.add_argument("--config", metavar="FILE", help="preset name or YAML file (default: segment; configs/segment.yaml)")
+    seg.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                     help="override one parameter, e.g. --set weights=cotan (repeatable)")
+    seg.add_argument("--report", metavar="JSON", help="write eigenvalues, RMSR, pOrth, iterations and time")
+    seg.add_argument("--render", metavar="PNG", help="write a picture of the mesh coloured by segment")
+    seg.add_argument("--overwrite", action="store_true", help="replace existing outputs (never an input)")
+    seg.add_argument("--quiet", action="store_true", help="no progress bar")
+    seg.set_defaults(func=_segment)
 
 
 def _add_osmosis(sub) -> None:
@@ -165,6 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
     gtt.add_argument("--overwrite", action="store_true", help="replace existing outputs (never an input)")
     gtt.add_argument("--quiet", action="store_true", help="no progress bar")
     gtt.set_defaults(func=_transfer)
+    _add_segment(sub)
     _add_osmosis(sub)
     _add_batch(sub)
     return parser

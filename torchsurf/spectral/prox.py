@@ -1,0 +1,167 @@
+"""The two non-trivial sub-steps of M-ADMM (spec §4.4-§4.5): the projection onto the q-sphere
+(thesis Algorithm 3, "Sq-GPM") and the per-edge 2-D proximal map of
+``H_p(z) = |psi_p^{-1}(z_1) - psi_p^{-1}(z_2)|^p``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from ..loop import item_sum
+from .plaplacian import psi
+
+
+def project_q_sphere(c: Tensor, q: Tensor, owner: Tensor, n_items: int, y0: Tensor | None = None,
+                     alpha: float = 1.0, tol: float = 1e-12, max_iter: int = 100) -> Tensor:
+    """``(N,)`` a nearest point of ``c`` on ``S_q = {||y||_q = 1}`` per item (Algorithm 3, Sq-GPM).
+
+    Projected gradient on ``S_q`` from ``y0`` (a warm start, e.g. the previous ADMM ``g1``;
+    default ``c / ||c||_q``): ``d`` is the tangent part of ``y - c`` (normal ``psi_q(y)``; the
+    thesis writes ``psi_p``, spec §2.5), ``y <- (y - alpha d) / ||y - alpha d||_q``. A step that
+    does not bring ``y`` closer to ``c`` is refused and halves that item's ``alpha`` (the fixed
+    step ``alpha = 1`` cycles when ``c`` lies far from the sphere); stops when every item's
+    accepted relative change is ``< tol``. ``q = 2`` is the closed form ``c / ||c||_2``.
+
+    Args:
+        c: ``(N,)`` packed points; q: ``(n_items,)`` exponents ``>= 2``; owner: ``(N,)`` item map.
+    """
+    qv = q[owner]
+
+    def normalise(y):
+        return y / (item_sum(y.abs() ** qv, owner, n_items) ** (1 / q))[owner]
+
+    curved = q != 2
+    y = normalise(c) if y0 is None or not bool(curved.any()) else torch.where(curved[owner], normalise(y0), normalise(c))
+    if not bool(curved.any()):
+        return y
+    step = torch.full_like(q, alpha)
+    dist = item_sum((y - c) ** 2, owner, n_items)
+    done = ~curved
+    for _ in range(max_iter):
+        gam = y - c
+        nu = psi(y, qv)
+        d = gam - nu * (item_sum(nu * gam, owner, n_items) / item_sum(nu * nu, owner, n_items))[owner]
+        trial = normalise(y - step[owner] * d)
+        new_dist = item_sum((trial - c) ** 2, owner, n_items)
+        ok = (new_dist <= dist) & ~done
+        change = item_sum((trial - y) ** 2, owner, n_items).sqrt() / item_sum(y * y, owner, n_items).sqrt()
+        y = torch.where(ok[owner], trial, y)
+        dist = torch.where(ok, new_dist, dist)
+        done = done | (ok & (change < tol))
+        step = torch.where(ok | done, step, step / 2)
+        if bool(done.all()):
+            break
+    return y
+
+
+def _energy(z1: Tensor, z2: Tensor, a: Tensor, b: Tensor, gamma: Tensor, p: Tensor, q: Tensor) -> Tensor:
+    """``H_p(z) + gamma/2 |z - (a, b)|²`` elementwise."""
+    return (psi(z1, q) - psi(z2, q)).abs() ** p + 0.5 * gamma * ((z1 - a) ** 2 + (z2 - b) ** 2)
+
+
+def _newton_polish(z1, z2, a, b, gamma, p, r, q, iters: int):
+    """Damped Newton on ``grad E = 0`` in the cone ``z1 >= |z2|`` (Hessian shifted to positive
+    definite where ``E`` is not convex); a step is kept only when it lowers ``E`` (full, half or
+    quarter step)."""
+    E = _energy(z1, z2, a, b, gamma, p, q)
+    for _ in range(iters):
+        x = psi(z1, q) - psi(z2, q)
+        px, pxx = p * psi(x, p), p * (p - 1) * x.abs() ** (p - 2)
+        d1, d2 = r * z1.abs() ** (r - 1), r * z2.abs() ** (r - 1)
+        s1, s2 = r * (r - 1) * psi(z1, r - 1), r * (r - 1) * psi(z2, r - 1)  # d/dz of r|z|^(r-1)
+        g1, g2 = px * d1 + gamma * (z1 - a), -px * d2 + gamma * (z2 - b)
+        h11 = pxx * d1 * d1 + px * s1 + gamma
+        h22 = pxx * d2 * d2 - px * s2 + gamma
+        h12 = -pxx * d1 * d2
+        # shift an indefinite Hessian to positive definite (E is non-convex)
+        low = 0.5 * (h11 + h22) - torch.sqrt(0.25 * (h11 - h22) ** 2 + h12 ** 2)
+        shift = torch.where(low > 0, torch.zeros_like(low), gamma - low)
+        h11, h22 = h11 + shift, h22 + shift
+        det = h11 * h22 - h12 * h12
+        ok = (det > 0) & torch.isfinite(det)
+        safe = torch.where(ok, det, torch.ones_like(det))
+        n1 = torch.where(ok, (h22 * g1 - h12 * g2) / safe, torch.zeros_like(g1))
+        n2 = torch.where(ok, (h11 * g2 - h12 * g1) / safe, torch.zeros_like(g2))
+        for scale in (1.0, 0.5, 0.25):
+            c1, c2 = z1 - scale * n1, z2 - scale * n2
+            Ec = _energy(c1, c2, a, b, gamma, p, q)
+            better = torch.isfinite(Ec) & (Ec < E) & (c1 >= c2.abs())
+            z1, z2, E = torch.where(better, c1, z1), torch.where(better, c2, z2), torch.where(better, Ec, E)
+    return z1, z2
+
+
+def _polar_lower(a: Tensor, nb: Tensor, r: Tensor, tau: Tensor) -> tuple[Tensor, Tensor]:
+    """Lower branch of ``C_p`` (``z2 = -w <= 0``) in polar form ``z = rho (cos t, -sin t)``,
+    ``rho = (s^(r-1) A - c^(r-1) |B|) / (s^(r-1) c - c^(r-1) s)``, sampled over its angle range
+    from ``atan(|B|/A)`` (at ``v``) to ``atan((|B|/A)^(1/(r-1)))`` (at the origin). At ``r = 2``
+    the range is empty: the branch is the segment ``[0, v]``, sampled by the caller."""
+    ratio = (nb / a.clamp_min(1e-300)).clamp(0, 1)
+    t0, t1 = torch.atan(ratio), torch.atan(ratio ** (1 / (r - 1)))
+    th = t0[:, None] + tau[None, :] * (t1 - t0)[:, None]
+    cs, sn, rr = torch.cos(th), torch.sin(th), r[:, None]
+    rho = (sn ** (rr - 1) * a[:, None] - cs ** (rr - 1) * nb[:, None]) / (sn ** (rr - 1) * cs - cs ** (rr - 1) * sn)
+    return rho * cs, -rho * sn
+
+
+def edge_prox(v1: Tensor, v2: Tensor, gamma: Tensor, p: Tensor, z0: tuple[Tensor, Tensor] | None = None,
+              n_angles: int = 16, newton_steps: int = 8) -> tuple[Tensor, Tensor]:
+    """Per-edge ``argmin_z H_p(z) + gamma/2 |z - v|²`` (4.73), all inputs ``(M,)`` (``p`` in (1, 2]).
+
+    ``p = 2``: closed form ``z = v - (2 delta / gamma) (1, -1)``, ``delta = gamma (v1 - v2) / (gamma + 4)``.
+    Otherwise (spec §4.5): map ``v`` into the cone ``A >= |B|`` by the symmetries of ``H_p``,
+    sample the stationarity curve ``C_p`` by explicit families -- the upper branch (``z2 >= 0``)
+    ``rho(theta)`` at uniform angles and at angles clustering at both ends and at ``|z2| = |B|``, the lower branch
+    (``z2 <= 0``) in polar form over its angle range and the segment ``[0, v]`` -- plus ``v``,
+    the bisector foot ``m (1, 1)`` and the warm start ``z0`` (a previous solution), keep the
+    lowest energy (the energy along the curve is multimodal), polish it by damped Newton and
+    map back. Checked against multi-start Nelder-Mead for p in {1.2, 1.5, 1.7, 1.8, 1.95}
+    (excess energy <= 1e-14 relative); for p close to 1 (1.05) and |v| > 1 the sampling can miss
+    the minimiser.
+    """
+    p = p.to(v1).expand_as(v1)
+    gamma = gamma.to(v1).expand_as(v1)
+    lin = (p == 2)
+    d = gamma * (v1 - v2) / (gamma + 4)
+    lin1, lin2 = v1 - 2 * d / gamma, v2 + 2 * d / gamma
+    if bool(lin.all()):
+        return lin1, lin2
+    # symmetry reduction (4.75): the map is an involution, applied again to the solution
+    swap = v2.abs() > v1.abs()
+    neg = torch.where(swap, v2, v1) < 0
+
+    def to_cone(x1, x2):
+        y1, y2 = torch.where(swap, x2, x1), torch.where(swap, x1, x2)
+        return torch.where(neg, -y1, y1), torch.where(neg, -y2, y2)
+
+    a, b = to_cone(v1, v2)
+    pc = torch.where(lin, torch.full_like(p, 1.5), p)  # p = 2 entries take the closed form below
+    r, q = 1 / (pc - 1), pc / (pc - 1)
+    col = (a[:, None], b[:, None], gamma[:, None], pc[:, None], q[:, None])
+    like = {"dtype": a.dtype, "device": a.device}
+    tau = torch.cat([torch.linspace(0.05, 1, n_angles // 2, **like), torch.logspace(-10, -1.5, n_angles // 2, **like)])
+    ends = math.pi / 4 * torch.logspace(-9, -0.5, n_angles // 2, **like)
+    th = torch.cat([torch.linspace(1e-6, math.pi / 4, n_angles, **like), ends, math.pi / 4 - ends]).expand(a.shape[0], -1)
+    th = torch.cat([th, torch.atan2(b.abs()[:, None], tau * a[:, None]).clamp_min(1e-12)], 1)
+    cs, sn, rr = torch.cos(th), torch.sin(th), r[:, None]
+    rho = (sn ** (rr - 1) * a[:, None] + cs ** (rr - 1) * b[:, None]) / (cs ** (rr - 1) * sn + sn ** (rr - 1) * cs)
+    u1, u2 = rho * cs, rho * sn
+    lower = (b < 0)[:, None]
+    l1, l2 = _polar_lower(a, b.clamp_max(0).abs(), r, torch.cat([tau, 1 - tau]))
+    lam = torch.linspace(0, 1, n_angles, **like)
+    s1, s2 = lam * a[:, None], lam * b[:, None]
+    m = 0.5 * (a + b)[:, None]
+    yes = torch.ones_like(s1, dtype=torch.bool)
+    families = [(u1, u2, rho >= 0), (l1, l2, lower & (l1 >= 0) & (l1 <= a[:, None]) & (l2 <= 0)),
+                (s1, s2, yes), (m, m, yes[:, :1])]
+    if z0 is not None:
+        families.append((*(w[:, None] for w in to_cone(*z0)), yes[:, :1]))
+    z1s, z2s, valid = (torch.cat(parts, 1) for parts in zip(*families))
+    Es = torch.where(valid, _energy(z1s, z2s, *col), torch.full_like(z1s, float("inf")))
+    best = Es.nan_to_num(float("inf")).argmin(1, keepdim=True)
+    z1, z2 = z1s.gather(1, best)[:, 0], z2s.gather(1, best)[:, 0]
+    z1, z2 = _newton_polish(z1, z2, a, b, gamma, pc, r, q, newton_steps)
+    z1, z2 = to_cone(z1, z2)
+    return torch.where(lin, lin1, z1), torch.where(lin, lin2, z2)
