@@ -175,3 +175,24 @@ def test_osmosis_folder_batches_images_of_one_size_like_the_single_command(tmp_p
         assert filecmp.cmp(single, tmp_path / "out" / f"im{n}.png", shallow=False)
     q = run_cli("batch", "osmosis-remove-shadow", src, tmp_path / "o2")
     assert q.returncode == 2 and "needs a mask folder (--mask-dir)" in q.stderr
+
+
+def test_segment_folder_batched_equals_one_per_call(tmp_path):
+    from torchsurf.spectral.examples import dumbbell
+
+    src = tmp_path / "in"
+    src.mkdir()
+    for n, neck in enumerate((0.15, 0.2, 0.25)):
+        v, f, _ = dumbbell(11, 12, neck=neck)
+        Meshes(v, f).save(src / f"d{n}.obj")
+    fast = ["p=1.8", "tol=1e-5"]
+    a = run_folder("segment", src, tmp_path / "a", assignments=fast, progress=False)
+    b = run_folder("segment", src, tmp_path / "b", assignments=fast, max_batch=1, progress=False)
+    assert a.exit_code == b.exit_code == 0
+    assert [r["batch_size"] for r in a.records] == [3, 3, 3] and [r["batch_size"] for r in b.records] == [1, 1, 1]
+    for n, (ra, rb) in enumerate(zip(a.records, b.records)):  # per-graph convergence: equal up to tol
+        la, lb = np.load(tmp_path / "a" / f"d{n}.npy"), np.load(tmp_path / "b" / f"d{n}.npy")
+        assert np.array_equal(la, lb) and sorted(np.unique(la)) == [0, 1]
+        assert np.allclose(ra["metrics"]["lambda_rp"], rb["metrics"]["lambda_rp"], rtol=1e-5)
+        assert (tmp_path / "a" / f"d{n}.ply").is_file()
+    assert a.records[0]["metrics"]["segment_sizes"] == np.bincount(np.load(tmp_path / "a" / "d0.npy")).tolist()

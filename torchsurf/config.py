@@ -86,3 +86,20 @@ def typed_fields(cls, values, where: str, what: str, kinds: Mapping | None = Non
             raise InputError(f"{where}: {what} parameter {key} must be {name}, got {value!r}")
         out[key] = value
     return out
+
+
+def parse_assignment(text: str) -> tuple[str, object]:
+    """``"key=value"`` (a ``--set`` option) -> ``(key, value)``, the value parsed as a YAML
+    scalar; numbers YAML 1.1 reads as strings (``1e-5``, ``2E3``) are read as floats."""
+    import yaml
+
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise InputError(f"--set expects key=value, got {text!r}")
+    value = yaml.safe_load(raw)
+    if isinstance(value, str):
+        try:
+            value = float(value.strip())
+        except ValueError:
+            pass
+    return key.strip(), value

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ..config import parse_assignment
+
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
@@ -58,7 +60,7 @@ def _same_name(path: Path, out_dir: Path) -> list[Path]:
 
 def _restoration_params(preset: str):
     def load(config, assignments: Sequence[str]):
-        from ..restoration.params import load_params, parse_assignment
+        from ..restoration.params import load_params
 
         return load_params(preset if config is None else config, dict(map(parse_assignment, assignments)))
 
@@ -109,10 +111,38 @@ def _fill_holes(items, params, outputs) -> list[dict]:
              "patch_vertices": int(filled.filling.patch_vertices.sum())}]
 
 
+def _segment_params(config, assignments: Sequence[str]):
+    from ..spectral.params import load_params
+
+    return load_params(config or "segment", dict(map(parse_assignment, assignments)))
+
+
+def _segment_outputs(path: Path, out_dir: Path) -> list[Path]:
+    return [out_dir / f"{path.stem}.npy", out_dir / f"{path.stem}.ply"]
+
+
+def _segment(items, params, outputs) -> list[dict]:
+    import numpy as np
+
+    from ..spectral.commands import write_segmentation
+    from ..spectral.segmentation import segment
+
+    batch = _join(items)
+    result = segment(batch, params)
+    labels = result.labels.cpu().numpy()
+    ptr = batch.vertex_ptr.tolist()
+    eig = result.eigen.report()
+    for b, (mesh, (npy, ply)) in enumerate(zip(items, outputs)):
+        write_segmentation(mesh.verts_packed().cpu().numpy(), mesh.faces_packed().cpu().numpy(),
+                           labels[ptr[b]:ptr[b + 1]], npy, ply)
+    keys = ("lambda_rp", "lambda_ols", "rmsr", "porth", "iterations")
+    return [{"segment_sizes": np.bincount(labels[ptr[b]:ptr[b + 1]], minlength=params.k).tolist(),
+             **{k: eig[b][k] for k in keys}} for b in range(len(items))]
+
+
 def _osmosis_params(action: str):
     def load(config, assignments: Sequence[str]):
         from ..osmosis.commands import resolve_params
-        from ..restoration.params import parse_assignment
 
         return resolve_params(action, config, dict(map(parse_assignment, assignments)))[0]
 
@@ -185,6 +215,7 @@ TASKS: dict[str, Task] = {
     "denoise": Task("denoise", MESH_SUFFIXES, _same_name, _restoration_params("denoise-gaussian"), _load_mesh, _n_verts, _denoise),
     "fill-holes": Task("fill-holes", MESH_SUFFIXES, _same_name, _restoration_params("fill-holes"), _load_mesh, _n_verts,
                        _fill_holes, batchable=False),
+    "segment": Task("segment", MESH_SUFFIXES, _segment_outputs, _segment_params, _load_mesh, _n_verts, _segment),
     "osmosis-remove-shadow": _image_task("remove-shadow", "required"),
     "osmosis-remove-spotlight": _image_task("remove-spotlight", "required"),
     "osmosis-compact": _image_task("compact", "optional"),

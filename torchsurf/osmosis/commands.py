@@ -11,8 +11,8 @@ import json
 import time
 
 from ..atomic import atomic_path, check_output_paths
+from ..config import parse_assignment
 from ..errors import InputError
-from ..restoration.params import parse_assignment
 from .compact import compact_representation
 from .images import (
     quantize,

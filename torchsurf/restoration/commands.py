@@ -13,11 +13,12 @@ from pathlib import Path
 import torch
 
 from ..atomic import atomic_path, check_output_paths
+from ..config import parse_assignment
 from ..errors import InputError
 from ..plot import render_mean_curvature
 from ..structures.io import read_index_mask
 from ..structures.meshes import Meshes
-from .params import load_params, parse_assignment
+from .params import load_params
 
 
 def _outputs(args) -> list[Path]:

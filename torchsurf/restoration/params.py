@@ -109,16 +109,6 @@ def from_mapping(values: Mapping, where: str) -> RestorationParams:
     return RestorationParams(**typed_fields(RestorationParams, values, where, "restoration"))
 
 
-def parse_assignment(text: str) -> tuple[str, object]:
-    """``"key=value"`` (a ``--set`` option) -> ``(key, value)``, the value parsed as YAML scalar."""
-    import yaml
-
-    key, sep, raw = text.partition("=")
-    if not sep or not key.strip():
-        raise InputError(f"--set expects key=value, got {text!r}")
-    return key.strip(), yaml.safe_load(raw)
-
-
 def load_params(source: str | os.PathLike | Mapping | RestorationParams | None = None,
                 overrides: Mapping | None = None) -> RestorationParams:
     """Parameters from a preset name, a YAML file, a mapping or a params object, then ``overrides``.

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_path, check_output_paths
-from ..restoration.params import parse_assignment
+from ..config import parse_assignment
 from ..structures.meshes import Meshes
 from .params import load_params
 from .segmentation import segment
@@ -35,11 +35,20 @@ def label_colours(labels: np.ndarray) -> np.ndarray:
     return (np.asarray(colormaps["tab10"](labels % 10)) * 255).round().astype(np.uint8)
 
 
+def write_segmentation(verts: np.ndarray, faces: np.ndarray, labels: np.ndarray, npy: Path, ply: Path,
+                       overwrite: bool = False) -> None:
+    """Write ``labels (V,)`` to ``npy`` and the mesh coloured by label to ``ply``, atomically."""
+    import trimesh
+
+    with atomic_path(npy, overwrite=overwrite) as tmp:
+        np.save(tmp, labels)
+    with atomic_path(ply, overwrite=overwrite) as tmp:
+        trimesh.Trimesh(verts, faces, vertex_colors=label_colours(labels), process=False).export(str(tmp))
+
+
 def run_command(args) -> None:
     """Execute a parsed ``segment`` command line (bad input raises typed errors, which the CLI
     prints as one line with exit status 2)."""
-    import trimesh
-
     stem = output_stem(args.out)
     npy, ply = stem.parent / (stem.name + ".npy"), stem.parent / (stem.name + ".ply")
     inputs = [args.mesh] + ([args.config] if args.config else [])
@@ -55,10 +64,7 @@ def run_command(args) -> None:
     seconds = time.perf_counter() - t0
     labels = result.labels.cpu().numpy()
     verts, faces = mesh.verts_packed().cpu().numpy(), mesh.faces_packed().cpu().numpy()
-    with atomic_path(npy, overwrite=args.overwrite) as tmp:
-        np.save(tmp, labels)
-    with atomic_path(ply, overwrite=args.overwrite) as tmp:
-        trimesh.Trimesh(verts, faces, vertex_colors=label_colours(labels), process=False).export(str(tmp))
+    write_segmentation(verts, faces, labels, npy, ply, args.overwrite)
     eig = result.eigen.report()[0]
     report = {"command": "segment", "input": str(args.mesh), "labels": str(npy), "mesh": str(ply),
               "params": {"config": args.config or "segment", **overrides}, "k": params.k, "p": params.p,

@@ -22,7 +22,7 @@ from pathlib import Path
 import torch
 
 from ..atomic import atomic_path, check_output_paths
-from ..restoration.params import parse_assignment
+from ..config import parse_assignment
 from ..structures.io import read_index_mask
 from ..structures.meshes import Meshes
 from .params import load_transfer_params
