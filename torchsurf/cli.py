@@ -11,6 +11,7 @@ Bad input exits with status 2 and a single line on stderr, never a traceback.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 
@@ -51,32 +52,13 @@ def _demo(args) -> int:
     return 0
 
 
-def _restoration(args) -> int:
-    from .restoration.commands import run_command
+def _commands_of(package: str):
+    """Handler running ``torchsurf.<package>.commands.run_command`` (imported on use, so ``--help``
+    stays fast); its return value, if any, is the exit status."""
+    def handler(args) -> int:
+        return importlib.import_module(f".{package}.commands", __package__).run_command(args) or 0
 
-    run_command(args)
-    return 0
-
-
-def _transfer(args) -> int:
-    from .texture.commands import run_command
-
-    run_command(args)
-    return 0
-
-
-def _segment(args) -> int:
-    from .spectral.commands import run_command
-
-    run_command(args)
-    return 0
-
-
-def _osmosis(args) -> int:
-    from .osmosis.commands import run_command
-
-    run_command(args)
-    return 0
+    return handler
 
 
 def _add_segment(sub) -> None:
@@ -93,7 +75,7 @@ def _add_segment(sub) -> None:
     seg.add_argument("--render", metavar="PNG", help="write a picture of the mesh coloured by segment")
     seg.add_argument("--overwrite", action="store_true", help="replace existing outputs (never an input)")
     seg.add_argument("--quiet", action="store_true", help="no progress bar")
-    seg.set_defaults(func=_segment)
+    seg.set_defaults(func=_commands_of("spectral"))
 
 
 def _add_osmosis(sub) -> None:
@@ -121,13 +103,7 @@ def _add_osmosis(sub) -> None:
         p.add_argument("--render", metavar="PNG", help="write input | mask | result side by side")
         p.add_argument("--overwrite", action="store_true", help="replace existing outputs (never an input)")
         p.add_argument("--quiet", action="store_true", help="no progress bar")
-        p.set_defaults(func=_osmosis)
-
-
-def _batch(args) -> int:
-    from .batch.commands import run_command
-
-    return run_command(args)
+        p.set_defaults(func=_commands_of("osmosis"))
 
 
 def _add_restoration(sub, name: str, help_text: str, preset: str, inputs: tuple[str, ...]):
@@ -144,7 +120,7 @@ def _add_restoration(sub, name: str, help_text: str, preset: str, inputs: tuple[
                    "adds MSAE, mean angle, E_V and Hausdorff to the report")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs (never an input)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_restoration, command=name)
+    p.set_defaults(func=_commands_of("restoration"), command=name)
     return p
 
 
@@ -190,7 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
     gtt.add_argument("--render", metavar="PNG", help="write a base / result render coloured by mean curvature")
     gtt.add_argument("--overwrite", action="store_true", help="replace existing outputs (never an input)")
     gtt.add_argument("--quiet", action="store_true", help="no progress bar")
-    gtt.set_defaults(func=_transfer)
+    gtt.set_defaults(func=_commands_of("texture"))
     _add_segment(sub)
     _add_osmosis(sub)
     _add_batch(sub)
@@ -213,7 +189,7 @@ def _add_batch(sub) -> None:
     p.add_argument("--max-batch", type=int, default=16, help="items per call at most (default 16)")
     p.add_argument("--device", default="cpu", help="cpu or cuda (under torchrun: each rank's LOCAL_RANK GPU)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
-    p.set_defaults(func=_batch)
+    p.set_defaults(func=_commands_of("batch"))
 
 
 def main(argv: list[str] | None = None) -> int:
