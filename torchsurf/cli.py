@@ -61,6 +61,19 @@ def _commands_of(package: str):
     return handler
 
 
+def _add_run_options(p, config_help: str, set_example: str, report_help: str, render_help: str,
+                     config_default: str | None = None) -> None:
+    """The options every method command shares: --config, --set, --report, --render,
+    --overwrite, --quiet."""
+    p.add_argument("--config", metavar="FILE", default=config_default, help=config_help)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                   help=f"override one parameter, e.g. --set {set_example} (repeatable)")
+    p.add_argument("--report", metavar="JSON", help=report_help)
+    p.add_argument("--render", metavar="PNG", help=render_help)
+    p.add_argument("--overwrite", action="store_true", help="replace existing outputs (never an input)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def _add_segment(sub) -> None:
     seg = sub.add_parser("segment", help="p-spectral segmentation of a mesh into k parts (thesis ch. 4)")
     seg.add_argument("mesh", help="input mesh (OBJ, PLY, STL, OFF)")
@@ -68,13 +81,9 @@ def _add_segment(sub) -> None:
     seg.add_argument("--k", type=int, help="number of segments (default: the config's)")
     seg.add_argument("--p", type=float, help="p-Laplacian exponent in (1, 2] (default: the config's)")
     seg.add_argument("--method", choices=("admm", "pgd"), help="eigensolver (default: the config's)")
-    seg.add_argument("--config", metavar="FILE", help="preset name or YAML file (default: segment; configs/segment.yaml)")
-    seg.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
-                     help="override one parameter, e.g. --set weights=cotan (repeatable)")
-    seg.add_argument("--report", metavar="JSON", help="write eigenvalues, RMSR, pOrth, iterations and time")
-    seg.add_argument("--render", metavar="PNG", help="write a picture of the mesh coloured by segment")
-    seg.add_argument("--overwrite", action="store_true", help="replace existing outputs (never an input)")
-    seg.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_run_options(seg, "preset name or YAML file (default: segment; configs/segment.yaml)", "weights=cotan",
+                     "write eigenvalues, RMSR, pOrth, iterations and time",
+                     "write a picture of the mesh coloured by segment")
     seg.set_defaults(func=_commands_of("spectral"))
 
 
@@ -94,15 +103,10 @@ def _add_osmosis(sub) -> None:
             p.add_argument("out", help="output PNG")
         p.add_argument("--model", choices=("linear", "nonlinear"), help="default: the config's (nonlinear)")
         p.add_argument("--scheme", choices=("explicit", "semi-implicit"), help="default: the config's")
-        p.add_argument("--config", metavar="FILE", help="preset name or YAML file (default: osmosis "
-                       "preset of the command and model; see configs/osmosis-*.yaml)")
-        p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
-                       help="override one parameter, e.g. --set thickening=4 (repeatable)")
         p.add_argument("--reference", metavar="IMAGE", help="ground truth: adds SSIM, MSE, PSNR to the report")
-        p.add_argument("--report", metavar="JSON", help="write parameters, steps, residuals, time and scores")
-        p.add_argument("--render", metavar="PNG", help="write input | mask | result side by side")
-        p.add_argument("--overwrite", action="store_true", help="replace existing outputs (never an input)")
-        p.add_argument("--quiet", action="store_true", help="no progress bar")
+        _add_run_options(p, "preset name or YAML file (default: osmosis preset of the command and model; see "
+                         "configs/osmosis-*.yaml)", "thickening=4",
+                         "write parameters, steps, residuals, time and scores", "write input | mask | result side by side")
         p.set_defaults(func=_commands_of("osmosis"))
 
 
@@ -111,15 +115,11 @@ def _add_restoration(sub, name: str, help_text: str, preset: str, inputs: tuple[
     for arg in inputs:
         p.add_argument(arg, help="input mesh (OBJ, PLY, STL, OFF)" if arg == "mesh" else "aligned template patch")
     p.add_argument("out", help="output mesh path")
-    p.add_argument("--config", default=preset, help=f"preset name or YAML file (default: {preset}; see configs/)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
-                   help="override one parameter, e.g. --set lam=0.5 (repeatable)")
-    p.add_argument("--report", metavar="JSON", help="write energies, residuals, iterations and time as JSON")
-    p.add_argument("--render", metavar="PNG", help="write a before/after render coloured by mean curvature")
     p.add_argument("--reference", metavar="MESH", help="ground-truth mesh (same connectivity as the output): "
                    "adds MSAE, mean angle, E_V and Hausdorff to the report")
-    p.add_argument("--overwrite", action="store_true", help="replace existing outputs (never an input)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_run_options(p, f"preset name or YAML file (default: {preset}; see configs/)", "lam=0.5",
+                     "write energies, residuals, iterations and time as JSON",
+                     "write a before/after render coloured by mean curvature", config_default=preset)
     p.set_defaults(func=_commands_of("restoration"), command=name)
     return p
 
@@ -159,13 +159,9 @@ def build_parser() -> argparse.ArgumentParser:
                      "or a height-field mesh")
     gtt.add_argument("out", help="output mesh path")
     gtt.add_argument("--model", choices=("lap", "ncc", "mve"), help="descriptor model (default: the config's, else ncc)")
-    gtt.add_argument("--config", metavar="FILE", help="YAML parameters (default: built-in, = configs/transfer.yaml)")
-    gtt.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
-                     help="override one parameter, e.g. --set rate=50 (repeatable)")
-    gtt.add_argument("--report", metavar="JSON", help="write lambda, mu, counts, energies, iterations and times")
-    gtt.add_argument("--render", metavar="PNG", help="write a base / result render coloured by mean curvature")
-    gtt.add_argument("--overwrite", action="store_true", help="replace existing outputs (never an input)")
-    gtt.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_run_options(gtt, "YAML parameters (default: built-in, = configs/transfer.yaml)", "rate=50",
+                     "write lambda, mu, counts, energies, iterations and times",
+                     "write a base / result render coloured by mean curvature")
     gtt.set_defaults(func=_commands_of("texture"))
     _add_segment(sub)
     _add_osmosis(sub)
