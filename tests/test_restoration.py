@@ -38,10 +38,11 @@ def msae(v, v_gt, f):
 # ---- energy terms ---------------------------------------------------------------------------
 
 @pytest.mark.parametrize("r, expected", [(0.1, 0.0), (0.8, 0.4), (1.0, 1.0), (1.5, 1.5)])
-def test_firm_threshold_spec_values(r, expected):
-    direction = torch.tensor([[0.6, 0.0, 0.8]], dtype=torch.float64)
-    t = firm_threshold(r * direction, torch.tensor([3.0], dtype=torch.float64), torch.tensor([2.0], dtype=torch.float64))
-    assert torch.allclose(t, expected * direction, atol=1e-12)
+def test_firm_threshold_spec_values(r, expected, device):
+    direction = torch.tensor([[0.6, 0.0, 0.8]], dtype=torch.float64, device=device)
+    t = firm_threshold(r * direction, torch.tensor([3.0], dtype=torch.float64, device=device),
+                       torch.tensor([2.0], dtype=torch.float64, device=device))
+    assert t.device == direction.device and torch.allclose(t, expected * direction, atol=1e-12)
 
 
 def test_firm_threshold_is_the_prox_by_brute_force():
@@ -64,13 +65,13 @@ def test_mc_penalty_is_c1_with_plateau_one():
     assert abs(float(phi[1]) - 1) < 1e-12  # continuous and flat (phi' = 0) at the knee
 
 
-def test_jump_operator_matches_sparse_operator_and_adjoint():
-    v, f = icosphere(2)
-    m = Meshes(v, f)
+def test_jump_operator_matches_sparse_operator_and_adjoint(device):
+    m = Meshes(*icosphere(2)).to(device)
+    v, f = m.verts_packed(), m.faces_packed()
     ids, fa, fb = interior_edges(m)
     D = jump_operator(v, m.topology.edges[ids], fa, fb, f.shape[0])
-    X = torch.randn(f.shape[0], 3, dtype=torch.float64)
-    Y = torch.randn(ids.shape[0], 3, dtype=torch.float64)
+    X = torch.randn(f.shape[0], 3, dtype=torch.float64).to(device)
+    Y = torch.randn(ids.shape[0], 3, dtype=torch.float64).to(device)
     dense = normal_jump_operator(m).to_dense()[ids]
     assert torch.allclose(D.apply(X), dense @ X, atol=1e-12)
     assert torch.allclose(D.adjoint(Y), dense.T @ Y, atol=1e-12)
@@ -78,10 +79,10 @@ def test_jump_operator_matches_sparse_operator_and_adjoint():
 
 
 @pytest.mark.parametrize("level, energy", [(1, 2.4846), (3, 0.16668), (5, 0.010490)])
-def test_edge_willmore_energy_on_unit_icospheres(level, energy):
+def test_edge_willmore_energy_on_unit_icospheres(level, energy, device):
     """Spec §5.6 (3): ½ Σ |DN|² on unit icospheres, O(h²) with ratio ~7.33."""
-    v, f = icosphere(level)
-    m = Meshes(v, f)
+    m = Meshes(*icosphere(level)).to(device)
+    v, f = m.verts_packed(), m.faces_packed()
     ids, fa, fb = interior_edges(m)
     D = jump_operator(v, m.topology.edges[ids], fa, fb, f.shape[0])
     value = 0.5 * float(D.apply(face_normals(v, f)).pow(2).sum())
@@ -89,9 +90,9 @@ def test_edge_willmore_energy_on_unit_icospheres(level, energy):
     assert value / float(D.lengths.mean()) ** 2 == pytest.approx(7.33, abs=0.03)
 
 
-def test_sharp_edge_mask_finds_exactly_the_box_edges():
-    v, f = box(4)
-    m = Meshes(v, f)
+def test_sharp_edge_mask_finds_exactly_the_box_edges(device):
+    m = Meshes(*box(4)).to(device)
+    v, f = m.verts_packed(), m.faces_packed()
     _, fa, fb = interior_edges(m)
     sharp = sharp_edge_mask(face_normals(v, f), fa, fb, 30.0)
     assert int(sharp.sum()) == 12 * 4  # 12 box edges of 4 segments each
@@ -102,8 +103,8 @@ def test_sharp_edge_mask_finds_exactly_the_box_edges():
 def _scheme(v, f, lam=0.7, target=None, mask=None):
     m = Meshes(v, f)
     target = v + 0.01 * torch.randn_like(v) if target is None else target
-    mask = torch.ones(v.shape[0], dtype=v.dtype) if mask is None else mask
-    lock = torch.full((m.topology.n_edges,), -1)
+    mask = torch.ones(v.shape[0], dtype=v.dtype, device=v.device) if mask is None else mask
+    lock = torch.full((m.topology.n_edges,), -1, device=v.device)
     return RestorationScheme(Problem(m, target, mask, lock), [RestorationParams(lam=lam)])
 
 
@@ -120,16 +121,17 @@ def closed_form_gradient(v, f, z, lam, mask, target):
     return g
 
 
-def test_vstep_gradient_matches_closed_form_and_finite_differences():
+def test_vstep_gradient_matches_closed_form_and_finite_differences(device):
     torch.manual_seed(0)
     v, f = icosphere(2)
     v = v + 0.02 * torch.randn_like(v)
     mask = (torch.rand(v.shape[0]) > 0.3).double()
-    scheme = _scheme(v, f, mask=mask)
     z = torch.randn(f.shape[0], 3, dtype=torch.float64)
+    v, f, mask, z = v.to(device), f.to(device), mask.to(device), z.to(device)
+    scheme = _scheme(v, f, mask=mask)
     _, grad = scheme.vstep_gradient(v, z)
     ref = closed_form_gradient(v, f, z, 0.7, mask, scheme.problem.target)
-    assert torch.allclose(grad, ref, rtol=1e-10, atol=1e-10)
+    assert grad.device == v.device and torch.allclose(grad, ref, rtol=1e-10, atol=1e-10)
     direction = torch.randn_like(v)
     h = 1e-6
     fd = (scheme._vstep_energy(v + h * direction, z) - scheme._vstep_energy(v - h * direction, z)) / (2 * h)
@@ -144,47 +146,51 @@ def test_vstep_energy_gradcheck():
     assert torch.autograd.gradcheck(lambda x: scheme._vstep_energy(x, z), (v.clone().requires_grad_(True),))
 
 
-def test_armijo_step_decreases_vstep_energy_per_mesh():
+def test_armijo_step_decreases_vstep_energy_per_mesh(device):
     v, f = icosphere(2)
-    v = noisy(v, f, 0.3)
+    z = (-30 * face_normals(v, f)).to(device)
+    v, f = noisy(v, f, 0.3).to(device), f.to(device)
     scheme = _scheme(v, f)
-    z = -30 * face_normals(icosphere(2)[0], f)
     before = scheme._vstep_energy(v, z)
-    new, step = scheme.v_step(v, z, torch.tensor([1e-2], dtype=torch.float64), torch.tensor([True]))
+    new, step = scheme.v_step(v, z, torch.tensor([1e-2], dtype=torch.float64, device=device),
+                              torch.tensor([True], device=device))
     assert float(scheme._vstep_energy(new, z)) < float(before) and float(step) > 0
 
 
 # ---- N-step --------------------------------------------------------------------------------
 
-def test_n_step_cg_equals_direct_solve():
+def test_n_step_cg_equals_direct_solve(device):
     v, f = icosphere(2)
-    v = noisy(v, f, 0.2)
+    v, f = noisy(v, f, 0.2).to(device), f.to(device)
     out = {}
     for solver in ("cg", "direct"):
         p = RestorationParams(n_solver=solver, cg_maxiter=500, cg_rtol=1e-13)
         m = Meshes(v, f)
-        scheme = RestorationScheme(Problem(m, v, torch.ones(v.shape[0], dtype=v.dtype),
-                                           torch.full((m.topology.n_edges,), -1)), [p])
+        scheme = RestorationScheme(Problem(m, v, torch.ones(v.shape[0], dtype=v.dtype, device=device),
+                                           torch.full((m.topology.n_edges,), -1, device=device)), [p])
         state = scheme.init()
-        state["rho1"] = torch.randn(state["rho1"].shape, generator=torch.Generator().manual_seed(0), dtype=v.dtype)
+        state["rho1"] = torch.randn(state["rho1"].shape, generator=torch.Generator().manual_seed(0),
+                                    dtype=v.dtype).to(device)
         D = scheme._D(v)
         t = scheme.t_step(D.apply(state["normals"]), state["rho1"], state["sharp"])
         out[solver] = scheme.n_step(D, t, state["rho1"], state["rho2"], state["normals"], state["normals"])
     assert torch.allclose(out["cg"], out["direct"], atol=1e-9)
-    assert torch.allclose(out["cg"].norm(dim=1), torch.ones(f.shape[0], dtype=torch.float64))
+    assert out["cg"].device == v.device
+    assert torch.allclose(out["cg"].norm(dim=1), torch.ones(f.shape[0], dtype=torch.float64, device=device))
 
 
 # ---- whole runs -----------------------------------------------------------------------------
 
-def test_denoising_a_noisy_box_cuts_msae_tenfold_and_the_energy():
+def test_denoising_a_noisy_box_cuts_msae_tenfold_and_the_energy(device):
     v_gt, f = box(10, (2.0, 1.5, 1.0))
     v0 = noisy(v_gt, f, 0.3)
-    result = denoise(Meshes(v0, f), RestorationParams(a=1.0, beta2=10.0, max_iter=60))
-    v = result.meshes.verts_packed()
+    result = denoise(Meshes(v0, f).to(device), RestorationParams(a=1.0, beta2=10.0, max_iter=60))
+    assert result.meshes.device.type == device
+    v = result.meshes.verts_packed().cpu()
     assert msae(v, v_gt, f) < msae(v0, v_gt, f) / 10
     energy = result.run.history.energies[:, 0]
     assert float(energy[-1]) < 0.5 * float(energy[0])
-    assert result.meshes.faces_packed().equal(f)
+    assert result.meshes.faces_packed().cpu().equal(f)
 
 
 @pytest.mark.parametrize("solver", ["cg", "direct"])
@@ -203,15 +209,15 @@ def test_batch_of_8_equals_separate_runs(solver):
     assert int(batch.iterations[5]) == 1 and int(batch.iterations[0]) == 15  # the clean box froze at once
 
 
-def test_rigid_motion_and_scale_equivariance():
+def test_rigid_motion_and_scale_equivariance(device):
     v, f = box(5)
     v0 = noisy(v, f, 0.2)
     p = RestorationParams(a=1.0, beta2=10.0, max_iter=10, n_solver="direct")
-    base = restore(Meshes(v0, f), p).meshes.verts_packed()
+    base = restore(Meshes(v0, f).to(device), p).meshes.verts_packed().cpu()
     q, _ = torch.linalg.qr(torch.randn(3, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(3)))
     q = q * torch.sign(torch.det(q))  # a rotation
     shift = torch.tensor([1.0, -2.0, 0.5], dtype=torch.float64)
-    moved = restore(Meshes(3.0 * v0 @ q.T + shift, f), p).meshes.verts_packed()
+    moved = restore(Meshes(3.0 * v0 @ q.T + shift, f).to(device), p).meshes.verts_packed().cpu()
     assert torch.allclose(moved, 3.0 * base @ q.T + shift, atol=1e-8)
 
 
