@@ -55,19 +55,20 @@ def random_graph(n=30, m=80, seed=1):
 
 
 @pytest.mark.parametrize("graph", ["grid", "random"])
-def test_edge_flux_operator_properties(graph):
+def test_edge_flux_operator_properties(graph, device):
     edges, n = (grid_edges(5, 7), 35) if graph == "grid" else (random_graph(), 30)
-    flux = EdgeFlux(edges, n)
-    v = random_positive(2, n)
-    c = random_positive(2, edges.shape[1])
+    flux = EdgeFlux(edges.to(device), n)
+    v = random_positive(2, n).to(device)
+    c = random_positive(2, edges.shape[1]).to(device)
     theta = canonical_theta(v, edges)
     for k in range(2):
         A = flux.matrix(c[k], theta[k]).to_dense()
+        assert A.device == v.device
         off = A - torch.diag(torch.diag(A))
-        assert torch.allclose(A.sum(0), torch.zeros(n, dtype=A.dtype), atol=1e-13)  # column sums
+        assert torch.allclose(A.sum(0), torch.zeros_like(A[0]), atol=1e-13)  # column sums
         assert bool((off >= 0).all())
-        assert torch.allclose(A @ v[k], torch.zeros(n, dtype=A.dtype), atol=1e-13)  # A v = 0
-        u = random_positive(n)
+        assert torch.allclose(A @ v[k], torch.zeros_like(A[0]), atol=1e-13)  # A v = 0
+        u = random_positive(n).to(device)
         assert torch.allclose(A @ u, flux.apply(u, c[k], theta[k]), atol=1e-13)
         assert torch.allclose(torch.diag(A), flux.diagonal(c[k], theta[k]), atol=1e-14)
     block = flux.matrix(c, theta).to_dense()
@@ -118,25 +119,25 @@ def test_central_gradient_matches_hand_differences():
 # ------------------------------------------------------------------ models and schemes
 
 
-def _linear_setup(B=2, C=2, H=9, W=11):
-    v = random_positive(B, C, H, W)
-    u0 = random_positive(B, C, H, W)
+def _linear_setup(B=2, C=2, H=9, W=11, device="cpu"):
+    v = random_positive(B, C, H, W).to(device)
+    u0 = random_positive(B, C, H, W).to(device)
     return LinearOsmosis(v), u0, v
 
 
-def test_linear_semi_implicit_mean_steady_state_positivity():
-    model, u0, v = _linear_setup()
+def test_linear_semi_implicit_mean_steady_state_positivity(device):
+    model, u0, v = _linear_setup(device=device)
     res = run(SemiImplicitOsmosis(model, u0, tau=1e3, stop="relative"), max_iter=200, tol=1e-13, progress=False)
     u = res.state["u"]
     mean0 = u0.mean((2, 3))
     assert torch.allclose(u.mean((2, 3)), mean0, rtol=1e-10, atol=0)
     steady = (mean0 / v.mean((2, 3)))[..., None, None] * v
     assert torch.allclose(u, steady, rtol=1e-8)
-    assert bool(res.converged.all()) and bool((u > 0).all())
+    assert bool(res.converged.all()) and bool((u > 0).all()) and u.device == v.device
 
 
-def test_explicit_scheme_mass_positivity_and_bound():
-    model, u0, _ = _linear_setup(B=1, C=1)
+def test_explicit_scheme_mass_positivity_and_bound(device):
+    model, u0, _ = _linear_setup(B=1, C=1, device=device)
     scheme = ExplicitOsmosis(model, u0, tau=1.0)
     bound = float(scheme.bound(u0).min())
     assert 0.1 < bound <= 0.25 + 1e-12  # |a_ii| <= 2 sum_j c_ij (1 + |theta|) / 2 < 8 on the grid
@@ -170,13 +171,13 @@ def test_nonlinear_canonical_drift_mass_and_steady_state(g_form):
     assert torch.allclose(u, u0.mean() / v.mean() * v, rtol=1e-5)
 
 
-def test_bicgstab_matches_direct():
-    model, u0, _ = _linear_setup(B=1, C=2, H=6, W=7)
+def test_bicgstab_matches_direct(device):
+    model, u0, _ = _linear_setup(B=1, C=2, H=6, W=7, device=device)
     a = SemiImplicitOsmosis(model, u0, 10.0)
     b = SemiImplicitOsmosis(model, u0, 10.0, solver="bicgstab", rtol=1e-13)
     ua = run(a, max_iter=3, tol=0, progress=False).state["u"]
     ub = run(b, max_iter=3, tol=0, progress=False).state["u"]
-    assert torch.allclose(ua, ub, rtol=1e-9)
+    assert torch.allclose(ua, ub, rtol=1e-9) and ub.device == u0.device
 
 
 def test_stop_rules():

@@ -52,11 +52,11 @@ def test_square_graph_gives_the_thesis_lambda_gt_row():
     assert abs(four[1] - 0.0463) > 1e-3  # the 4-neighbour grid does not match
 
 
-def test_p_laplacian_at_p2_is_d_minus_w_and_identities():
+def test_p_laplacian_at_p2_is_d_minus_w_and_identities(device):
     torch.manual_seed(0)
     v, f = octahedron_sphere(2)
-    g = mesh_graph(Meshes([v], [f]), "cotan")
-    x = torch.randn(g.n_verts, dtype=torch.float64)
+    g = mesh_graph(Meshes([v], [f]).to(device), "cotan")
+    x = torch.randn(g.n_verts, dtype=torch.float64).to(device)
     L = g.laplacian()
     torch.testing.assert_close(p_laplacian(g, x, 2.0), L @ x)
     for p in (1.2, 1.5, 3.0):
@@ -65,14 +65,16 @@ def test_p_laplacian_at_p2_is_d_minus_w_and_identities():
         torch.testing.assert_close(p_laplacian(g, -2.5 * x, p), -(2.5 ** (p - 1)) * y)  # homogeneity
         torch.testing.assert_close(p_rayleigh_quotient(g, 3 * x, p), p_rayleigh_quotient(g, x, p))
         torch.testing.assert_close(psi_inv(psi(x, p), p), x)
-    assert float(p_laplacian(g, torch.ones(g.n_verts, dtype=torch.float64), 1.5).abs().max()) < 1e-14
+    assert g.device.type == device and p_laplacian(g, x, 1.5).device == x.device
+    assert float(p_laplacian(g, torch.ones_like(x), 1.5).abs().max()) < 1e-14
 
 
 @pytest.mark.parametrize("p", [1.3, 1.7, 2.0, 2.5])
-def test_rayleigh_gradient_closed_form_vs_autograd_vs_finite_differences(p):
+def test_rayleigh_gradient_closed_form_vs_autograd_vs_finite_differences(p, device):
     g = cat_graphs([grid_graph(4, 5, diagonal="parallel"), knn_graph(torch.rand(12, 2, dtype=torch.float64,
                                                                                generator=torch.Generator().manual_seed(1)), 3)])
-    x = torch.randn(g.n_verts, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
+    g = g.to(device)
+    x = torch.randn(g.n_verts, dtype=torch.float64, generator=torch.Generator().manual_seed(2)).to(device)
     x.requires_grad_(True)
     R = p_rayleigh_quotient(g, x, p)
     auto = torch.autograd.grad(R.sum(), x)[0]
@@ -85,7 +87,7 @@ def test_rayleigh_gradient_closed_form_vs_autograd_vs_finite_differences(p):
         assert torch.autograd.gradcheck(lambda z: transformed_rayleigh_quotient(g, z, p), (u,))
         # Euler: the gradient of a degree-0 homogeneous function is orthogonal to u, per graph
         gr = transformed_rayleigh_gradient(g, u.detach(), p)
-        dots = torch.zeros(2, dtype=torch.float64).index_add_(0, g.vertex_batch, gr * u.detach())
+        dots = torch.zeros(2, dtype=torch.float64, device=device).index_add_(0, g.vertex_batch, gr * u.detach())
         assert float(dots.abs().max()) < 1e-12
 
 
