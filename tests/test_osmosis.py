@@ -171,6 +171,21 @@ def test_nonlinear_canonical_drift_mass_and_steady_state(g_form):
     assert torch.allclose(u, u0.mean() / v.mean() * v, rtol=1e-5)
 
 
+def test_direct_solves_on_threads_equal_one_thread():
+    model, u0, _ = _linear_setup(B=2, C=3, H=6, W=7)
+    nonlinear = NonlinearOsmosis(random_positive(2, 3, 6, 7), eps=1e-3)
+    threads = torch.get_num_threads()
+    try:
+        for m in (model, nonlinear):
+            torch.set_num_threads(1)
+            one = run(SemiImplicitOsmosis(m, u0, 10.0), max_iter=3, tol=0, progress=False).state["u"]
+            torch.set_num_threads(3)
+            many = run(SemiImplicitOsmosis(m, u0, 10.0), max_iter=3, tol=0, progress=False).state["u"]
+            assert torch.equal(one, many)
+    finally:
+        torch.set_num_threads(threads)
+
+
 def test_bicgstab_matches_direct(device):
     model, u0, _ = _linear_setup(B=1, C=2, H=6, W=7, device=device)
     a = SemiImplicitOsmosis(model, u0, 10.0)

@@ -11,7 +11,8 @@ Solvers of the semi-implicit step: ``"direct"`` (default) -- SuperLU through sci
 (``torch.sparse.spsolve`` has no CPU kernel), with the minimum-degree ordering of ``A + A^T``
 (40 % less fill than COLAMD on the 5-point stencil) and diagonal pivots, which Gaussian
 elimination on a column diagonally dominant matrix keeps stable without row exchanges; the
-linear model's constant matrix is factored once per channel. ``"bicgstab"`` -- torch BiCGStab
+linear model's constant matrix is factored once per channel; the (image, channel) systems of a step
+are solved on ``torch.get_num_threads()`` threads. ``"bicgstab"`` -- torch BiCGStab
 (:func:`torchsurf.linalg.bicgstab`, Jacobi, warm start from ``u^k``) on the block-diagonal
 system of all channels, device-native but slow or non-convergent for the strongly varying
 ``g`` of the non-linear model, and only as mass-conserving as its tolerance (spec §6.5).
@@ -24,6 +25,8 @@ number of steps, ``T / tau + 1`` as the authors' ``t = 0:tau:T``), ``"mse"`` (MS
 """
 
 from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import scipy.sparse.linalg
@@ -144,16 +147,27 @@ class SemiImplicitOsmosis(_OsmosisScheme):
         return add_diagonal(self.model.flux.matrix(c, theta), 1.0, scale=-self.tau)
 
     def _direct(self, flat: Tensor, c: Tensor, theta: Tensor, items: list[int]) -> Tensor:
+        """One SuperLU factor-and-solve per (image, channel), on ``torch.get_num_threads()``
+        threads (SuperLU releases the GIL, so the channels of a step run in parallel)."""
+        def solve(job: tuple[int, int]):
+            b, ch = job
+            lu = self._factors.get(job)
+            if lu is None:
+                lu = lu_factor(self._system(c[b, ch], theta[b, ch]))
+                if self.model.constant:
+                    self._factors[job] = lu
+            return lu.solve(flat[b, ch].cpu().numpy())
+
+        jobs = [(b, ch) for b in items for ch in range(flat.shape[1])]
+        workers = min(len(jobs), torch.get_num_threads())
+        if workers > 1:
+            with ThreadPoolExecutor(workers) as pool:
+                solutions = list(pool.map(solve, jobs))
+        else:
+            solutions = [solve(job) for job in jobs]
         out = flat.clone()
-        for b in items:
-            for ch in range(flat.shape[1]):
-                lu = self._factors.get((b, ch))
-                if lu is None:
-                    lu = lu_factor(self._system(c[b, ch], theta[b, ch]))
-                    if self.model.constant:
-                        self._factors[(b, ch)] = lu
-                x = lu.solve(flat[b, ch].cpu().numpy())
-                out[b, ch] = torch.from_numpy(x).to(flat.device)
+        for (b, ch), x in zip(jobs, solutions):
+            out[b, ch] = torch.from_numpy(x).to(flat.device)
         return out
 
     def _krylov(self, flat: Tensor, c: Tensor, theta: Tensor, items: list[int]) -> Tensor:
