@@ -6,9 +6,9 @@ from torchsurf.config import parse_assignment
 from torchsurf.errors import InputError
 
 
-@pytest.mark.parametrize("text, value", [("tol=1e-5", 1e-5), ("T=2E3", 2000.0), ("lam=0.5", 0.5), ("max_iter=7", 7),
+@pytest.mark.parametrize("text, value", [("tol=1e-5", 1e-5), ("T=2E3", 2000.0), ("T=1.0e5", 1e5), ("lam=0.5", 0.5), ("max_iter=7", 7),
                                          ("line_search=false", False), ("weights=cotan", "cotan"),
-                                         ("n_eigs=null", None)])
+                                         ("n_eigs=null", None), ("name=inf", "inf")])
 def test_values_are_yaml_scalars_with_floats_in_any_notation(text, value):
     key, parsed = parse_assignment(text)
     assert key == text.split("=")[0] and parsed == value and type(parsed) is type(value)

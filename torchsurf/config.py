@@ -4,6 +4,7 @@ file (or the call) and the offending key."""
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Mapping
 from dataclasses import asdict, fields
 from pathlib import Path
@@ -88,6 +89,10 @@ def typed_fields(cls, values, where: str, what: str, kinds: Mapping | None = Non
     return out
 
 
+#: Exponent notation that YAML 1.1 reads as a string (it wants a dot and a signed exponent: ``1e-5``, ``1.0e5``).
+_EXPONENT_FLOAT = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)[eE][+-]?\d+")
+
+
 def parse_assignment(text: str) -> tuple[str, object]:
     """``"key=value"`` (a ``--set`` option) -> ``(key, value)``, the value parsed as a YAML
     scalar; numbers YAML 1.1 reads as strings (``1e-5``, ``2E3``) are read as floats."""
@@ -97,9 +102,6 @@ def parse_assignment(text: str) -> tuple[str, object]:
     if not sep or not key.strip():
         raise InputError(f"--set expects key=value, got {text!r}")
     value = yaml.safe_load(raw)
-    if isinstance(value, str):
-        try:
-            value = float(value.strip())
-        except ValueError:
-            pass
+    if isinstance(value, str) and _EXPONENT_FLOAT.fullmatch(value.strip()):
+        value = float(value)
     return key.strip(), value
