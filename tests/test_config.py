@@ -18,3 +18,16 @@ def test_values_are_yaml_scalars_with_floats_in_any_notation(text, value):
 def test_malformed_assignments_are_refused(text):
     with pytest.raises(InputError, match="--set expects key=value"):
         parse_assignment(text)
+
+
+def test_choice_and_positive_checks_name_the_field():
+    from types import SimpleNamespace
+
+    from torchsurf.config import check_choices, check_positive
+
+    p = SimpleNamespace(solver="lu", tau=0.0, h=1.0)
+    check_positive(p, ("h",), "demo")
+    with pytest.raises(InputError, match=r"^demo parameter solver must be one of \('cg', 'direct'\), got 'lu'$"):
+        check_choices(p, {"solver": ("cg", "direct")}, "demo")
+    with pytest.raises(InputError, match=r"^demo parameter tau must be > 0, got 0.0$"):
+        check_positive(p, ("h", "tau"), "demo")

@@ -89,6 +89,20 @@ def typed_fields(cls, values, where: str, what: str, kinds: Mapping | None = Non
     return out
 
 
+def check_choices(params, choices: Mapping, what: str) -> None:
+    """Raise :class:`InputError` unless every field ``name`` of ``params`` is in ``choices[name]``."""
+    for name, allowed in choices.items():
+        if getattr(params, name) not in allowed:
+            raise InputError(f"{what} parameter {name} must be one of {allowed}, got {getattr(params, name)!r}")
+
+
+def check_positive(params, names, what: str) -> None:
+    """Raise :class:`InputError` unless every field in ``names`` of ``params`` is ``> 0``."""
+    for name in names:
+        if not getattr(params, name) > 0:
+            raise InputError(f"{what} parameter {name} must be > 0, got {getattr(params, name)}")
+
+
 #: Exponent notation that YAML 1.1 reads as a string (it wants a dot and a signed exponent: ``1e-5``, ``1.0e5``).
 _EXPONENT_FLOAT = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)[eE][+-]?\d+")
 

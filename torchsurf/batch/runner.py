@@ -118,14 +118,15 @@ def _write_report(path: Path, records: dict[str, dict]) -> None:
         tmp.write_text("".join(json.dumps(records[k]) + "\n" for k in sorted(records)))
 
 
-def _plan(task: Task, in_dir, out_dir):
-    """Rank 0's plan, or the error message it met (broadcast either way, so no rank hangs)."""
+def _plan(task: Task, in_dir, out_dir, world_size: int):
+    """Rank 0's plan and the ranks' shares of its pending items (by file size), or the error
+    message it met (broadcast either way, so no rank hangs)."""
     try:
         plan = make_plan(task, in_dir, out_dir)
         plan.out_dir.mkdir(parents=True, exist_ok=True)
-        return plan, None
+        return plan, assign_ranks([it.path.stat().st_size for it in plan.pending], world_size), None
     except (TorchsurfError, OSError) as exc:
-        return None, str(exc)
+        return None, None, str(exc)
 
 
 def run_folder(task: str, in_dir, out_dir, config=None, assignments=(), max_batch: int = 16,
@@ -152,17 +153,15 @@ def run_folder(task: str, in_dir, out_dir, config=None, assignments=(), max_batc
         raise InputError(f"unknown batch task {task!r}; choose from {sorted(TASKS)}")
     spec = TASKS[task]
     params = spec.load_params(config, list(assignments))
-    if "mask_dir" in spec.requires and mask_dir is None:
+    if spec.needs_mask_dir and mask_dir is None:
         raise InputError(f"batch task {task!r} needs a mask folder (--mask-dir)")
     if mask_dir is not None and not Path(mask_dir).is_dir():
         raise InputError(f"mask folder {mask_dir} does not exist or is not a folder")
     world = join_world(device)
     try:
-        plan, error = broadcast(_plan(spec, in_dir, out_dir) if world.rank == 0 else None, world)
+        plan, shares, error = broadcast(_plan(spec, in_dir, out_dir, world.size) if world.rank == 0 else None, world)
         if error:
             raise InputError(error)
-        sizes = [it.path.stat().st_size for it in plan.pending] if world.rank == 0 else None
-        shares = broadcast(assign_ranks(sizes, world.size) if world.rank == 0 else None, world)
         mine = [plan.pending[i] for i in shares[world.rank]]
         options = {"device": world.device, "mask_dir": mask_dir}
         records = _run_share(spec, params, mine, world, options, max_batch, progress)
@@ -172,7 +171,8 @@ def run_folder(task: str, in_dir, out_dir, config=None, assignments=(), max_batc
             records = sorted((r for rs in every for r in rs), key=lambda r: r["item"])
             merged = _read_report(report)
             merged.update({r["item"]: r for r in records})
-            merged = {k: v for k, v in merged.items() if k in {it.name for it in plan.finished + plan.pending}}
+            present = {it.name for it in plan.finished + plan.pending}  # lines of removed inputs are dropped
+            merged = {k: v for k, v in merged.items() if k in present}
             _write_report(report, merged)
         n_failed = broadcast(sum(r["status"] != "ok" for r in records) if world.rank == 0 else None, world)
         return FolderRun(records, [it.name for it in plan.finished], report, world.rank, n_failed)

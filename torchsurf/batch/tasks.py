@@ -39,7 +39,7 @@ class Task:
             outputs atomically, returns one JSON-ready dict per item.
         batchable: whether several items may share one call (else each group has one item).
         key: ``item -> hashable``: only items with equal keys share a call (e.g. image shapes).
-        requires: batch options that must be given (e.g. ``("mask_dir",)``).
+        needs_mask_dir: the task cannot run without ``mask_dir``.
     """
 
     name: str
@@ -51,7 +51,7 @@ class Task:
     run: Callable[[Sequence, Any, Sequence[Sequence[Path]]], list[dict]]
     batchable: bool = True
     key: Callable[[Any], Hashable] = lambda item: None
-    requires: tuple[str, ...] = ()
+    needs_mask_dir: bool = False
 
 
 def _same_name(path: Path, out_dir: Path) -> list[Path]:
@@ -208,7 +208,7 @@ def _osmosis(action: str):
 
 def _image_task(action: str, mask: str) -> Task:
     return Task(f"osmosis-{action}", IMAGE_SUFFIXES, _same_name, _osmosis_params(action), _load_image(mask),
-                _pixels, _osmosis(action), key=_image_key, requires=("mask_dir",) if mask == "required" else ())
+                _pixels, _osmosis(action), key=_image_key, needs_mask_dir=mask == "required")
 
 
 TASKS: dict[str, Task] = {

@@ -17,7 +17,7 @@ import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from ..config import parameter_source, typed_fields
+from ..config import check_choices, check_positive, parameter_source, typed_fields
 from ..errors import InputError
 from .drift import EDGE_RULES
 from .grid import BOUNDARIES
@@ -78,12 +78,8 @@ class OsmosisParams:
     canny_low_ratio: float = 0.4
 
     def __post_init__(self):
-        for name, allowed in _CHOICES.items():
-            if getattr(self, name) not in allowed:
-                raise InputError(f"osmosis parameter {name} must be one of {allowed}, got {getattr(self, name)!r}")
-        for name in ("tau", "T", "eps", "h", "krylov_rtol", "canny_sigma"):
-            if not getattr(self, name) > 0:
-                raise InputError(f"osmosis parameter {name} must be > 0, got {getattr(self, name)}")
+        check_choices(self, _CHOICES, "osmosis")
+        check_positive(self, ("tau", "T", "eps", "h", "krylov_rtol", "canny_sigma"), "osmosis")
         if not 1.0 <= self.p < 2.0:
             raise InputError(f"osmosis parameter p must lie in [1, 2), got {self.p}")
         if not self.tol >= 0 or not self.offset >= 0:

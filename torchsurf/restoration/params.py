@@ -12,7 +12,7 @@ import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from ..config import parameter_source, typed_fields
+from ..config import check_choices, check_positive, parameter_source, typed_fields
 from ..errors import InputError
 
 N_SOLVERS = ("cg", "direct")
@@ -62,10 +62,7 @@ class RestorationParams:
     rho1_lengths: str = "previous"
 
     def __post_init__(self):
-        positive = ("a", "beta2", "step_init", "step_max", "cg_rtol")
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise InputError(f"restoration parameter {name} must be > 0, got {getattr(self, name)}")
+        check_positive(self, ("a", "beta2", "step_init", "step_max", "cg_rtol"), "restoration")
         if not self.lam >= 0:
             raise InputError(f"restoration parameter lam must be >= 0, got {self.lam}")
         if not self.eps > 1:
@@ -80,9 +77,8 @@ class RestorationParams:
                 raise InputError(f"restoration parameter {name} must be a positive integer, got {value!r}")
         if not self.tol >= 0:
             raise InputError(f"restoration parameter tol must be >= 0, got {self.tol}")
-        for name, allowed in (("n_solver", N_SOLVERS), ("refresh_from", REFRESH_FROM), ("rho1_lengths", RHO1_LENGTHS)):
-            if getattr(self, name) not in allowed:
-                raise InputError(f"restoration parameter {name} must be one of {allowed}, got {getattr(self, name)!r}")
+        check_choices(self, {"n_solver": N_SOLVERS, "refresh_from": REFRESH_FROM, "rho1_lengths": RHO1_LENGTHS},
+                      "restoration")
 
     @property
     def beta1(self) -> float:

@@ -7,7 +7,7 @@ import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from ..config import parameter_source, typed_fields
+from ..config import check_choices, check_positive, parameter_source, typed_fields
 from ..errors import InputError
 from .graphs import MESH_WEIGHTS
 
@@ -64,12 +64,9 @@ class SpectralParams:
     kmeans_iter: int = 100
 
     def __post_init__(self):
-        for name, allowed in (("method", METHODS), ("init", INITS), ("precondition", PRECONDITIONERS), ("weights", MESH_WEIGHTS)):
-            if getattr(self, name) not in allowed:
-                raise InputError(f"spectral parameter {name} must be one of {allowed}, got {getattr(self, name)!r}")
-        for name in ("alpha", "beta", "sq_alpha", "sq_tol", "continuation_step"):
-            if not getattr(self, name) > 0:
-                raise InputError(f"spectral parameter {name} must be > 0, got {getattr(self, name)}")
+        check_choices(self, {"method": METHODS, "init": INITS, "precondition": PRECONDITIONERS,
+                             "weights": MESH_WEIGHTS}, "spectral")
+        check_positive(self, ("alpha", "beta", "sq_alpha", "sq_tol", "continuation_step"), "spectral")
         if not self.tol >= 0:
             raise InputError(f"spectral parameter tol must be >= 0, got {self.tol}")
         if not self.p > 1:

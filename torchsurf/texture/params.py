@@ -13,7 +13,7 @@ import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from ..config import parameter_source, typed_fields
+from ..config import check_choices, parameter_source, typed_fields
 from ..descriptors.gauss_newton import GN_SOLVERS
 from ..descriptors.mve import JACOBIANS
 from ..errors import InputError
@@ -83,9 +83,7 @@ class TransferParams:
     amplitude: float = 1.0
 
     def __post_init__(self):
-        for name, allowed in _CHOICES.items():
-            if getattr(self, name) not in allowed:
-                raise InputError(f"transfer parameter {name} must be one of {allowed}, got {getattr(self, name)!r}")
+        check_choices(self, _CHOICES, "transfer")
         if not 0 <= self.rate <= 100:
             raise InputError(f"transfer parameter rate must be a percentage in [0, 100], got {self.rate}")
         if self.lam is not None and not self.lam > 0:
