@@ -11,8 +11,8 @@ Which gradients, and how exact:
 * **unrolled, exact**: back-propagation runs through the centring and scaling, the t-step
   (linear shrink and firm thresholding), the normal renormalisation, each gradient step of
   the V-step and the multiplier updates of every iteration, with ``D``'s edge lengths
-  depending on the vertices. The V-step's inner gradient is built with ``create_graph=True``,
-  so its backward uses second derivatives of ``J_V``.
+  depending on the vertices. The V-step's inner gradient is taken by ``torch.func.grad``
+  and stays differentiable, so its backward uses second derivatives of ``J_V``.
 * **adjoint**: the N-step's SPD solve is the direct (Cholesky) solve of
   :func:`torchsurf.linalg.solve`, whose backward is one more solve with the cached factor
   and gives the exact gradient w.r.t. the right-hand side and the matrix entries. The
