@@ -1,6 +1,5 @@
 """Graph p-Laplacian eigenpairs under p-orthogonality and p-spectral segmentation (thesis ch. 4).
 
-* :mod:`.graphs`: weighted graph batches from meshes, grids/images and point sets;
 * :mod:`.plaplacian`: ``psi_p``, ``-Delta_p``, ``E_p``, ``R_p`` and their gradients;
 * :mod:`.pgd`, :mod:`.admm`, :mod:`.prox`, :mod:`.subspace`: M-PGD and M-ADMM schemes;
 * :mod:`.eigen`: the incremental computation of the first K eigenpairs;
@@ -8,16 +7,16 @@
 * :mod:`.segmentation`: k-way segmentation from the eigenvector embedding.
 """
 
-from .eigen import EigenResult, p_eigenpairs
-from .estimates import ols_eigenvalue, p_normalize, p_orthogonality
-from .graphs import (
+from ..ops.graphs import mesh_graph
+from ..structures.graphs import (
                          Graphs,
                          cat_graphs,
                          edge_list_graph,
                          grid_graph,
                          knn_graph,
-                         mesh_graph,
 )
+from .eigen import EigenResult, p_eigenpairs
+from .estimates import ols_eigenvalue, p_normalize, p_orthogonality
 from .params import PRESETS, SpectralParams, load_params
 from .plaplacian import (
                          p_energy,

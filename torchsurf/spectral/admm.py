@@ -15,7 +15,7 @@ import torch
 from torch import Tensor
 
 from ..loop import Scheme, State, item_norm, relative_change
-from .graphs import Graphs
+from ..structures.graphs import Graphs
 from .pgd import q_normalize
 from .plaplacian import check_exponent, transformed_rayleigh_quotient
 from .prox import edge_prox, project_q_sphere

@@ -18,9 +18,9 @@ from torch import Tensor
 
 from ..errors import InputError
 from ..loop import run
+from ..structures.graphs import Graphs, cat_graphs
 from .admm import ADMMScheme
 from .estimates import ols_eigenvalue, p_normalize, p_orthogonality
-from .graphs import Graphs, cat_graphs
 from .params import SpectralParams, load_params
 from .pgd import PGDScheme
 from .plaplacian import check_exponent, p_rayleigh_quotient, psi, psi_inv

@@ -17,7 +17,7 @@ from torch import Tensor
 
 from ..errors import InputError
 from ..loop import item_sum
-from .graphs import Graphs
+from ..structures.graphs import Graphs
 from .plaplacian import Exponent, check_exponent, p_laplacian, p_norm_p, psi
 
 

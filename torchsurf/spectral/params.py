@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 from ..config import check_choices, check_positive, parameter_source, typed_fields
 from ..errors import InputError
-from .graphs import MESH_WEIGHTS
+from ..ops.graphs import MESH_WEIGHTS
 
 METHODS = ("admm", "pgd")
 INITS = ("random", "continuation")
@@ -37,7 +37,7 @@ class SpectralParams:
         p: exponent of the segmentation eigenvectors.
         k: number of segments.
         n_eigs: eigenvectors ``f^(2..n_eigs)`` of the embedding (``None``: ``k``).
-        weights: mesh graph weights (:func:`~torchsurf.spectral.mesh_graph`).
+        weights: mesh graph weights (:func:`~torchsurf.ops.mesh_graph`).
         kmeans_restarts, kmeans_iter: k-means (k-means++ seeding) on the embedding.
     """
 

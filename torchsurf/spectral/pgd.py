@@ -14,7 +14,7 @@ import torch
 from torch import Tensor
 
 from ..loop import Scheme, State, item_sum
-from .graphs import Graphs
+from ..structures.graphs import Graphs
 from .plaplacian import (
     check_exponent,
     transformed_rayleigh_gradient,

@@ -20,7 +20,7 @@ from torch import Tensor
 
 from ..errors import InputError
 from ..loop import item_sum
-from .graphs import Graphs
+from ..structures.graphs import Graphs
 
 Exponent = float | Tensor
 

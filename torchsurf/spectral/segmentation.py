@@ -14,9 +14,9 @@ import torch
 from torch import Tensor
 
 from ..errors import InputError
+from ..ops.graphs import mesh_graph
 from ..structures.meshes import Meshes, check_meshes
 from .eigen import EigenResult, p_eigenpairs
-from .graphs import mesh_graph
 from .params import SpectralParams, load_params
 
 

@@ -1,10 +1,27 @@
-"""Mesh data structures: the packed :class:`Meshes` batch, its topology, validation and I/O."""
+"""Data structures: the packed :class:`Meshes` batch, its topology, validation and I/O, and
+weighted :class:`Graphs` batches."""
 
+from .graphs import Graphs, cat_graphs, edge_list_graph, grid_graph, knn_graph
 from .io import read_mesh, write_mesh
 from .meshes import Meshes
 from .primitives import box, grid, icosphere, torus, uv_sphere
 from .topology import Topology
 from .validation import ValidationReport
 
-__all__ = ["Meshes", "Topology", "ValidationReport", "read_mesh", "write_mesh", "box", "grid", "icosphere",
-           "torus", "uv_sphere"]
+__all__ = [
+           "Graphs",
+           "Meshes",
+           "Topology",
+           "ValidationReport",
+           "box",
+           "cat_graphs",
+           "edge_list_graph",
+           "grid",
+           "grid_graph",
+           "icosphere",
+           "knn_graph",
+           "read_mesh",
+           "torus",
+           "uv_sphere",
+           "write_mesh",
+]

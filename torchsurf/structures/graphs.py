@@ -1,12 +1,11 @@
-"""Weighted undirected graphs for the graph p-Laplacian (spec §1.2, §7.1), batched as a
+"""Weighted undirected graphs (graph p-Laplacian, ch. 4; graph osmosis, ch. 5 and 7), batched as a
 disjoint union.
 
 A :class:`Graphs` batch stores every undirected edge once, ``edges[e] = (i_e, j_e)`` with
 ``i_e < j_e`` in packed vertex ids, and one weight ``w_e > 0`` per edge, so the thesis's
-``1/2 sum over ordered pairs`` is ``sum_e``. Builders: :func:`mesh_graph` (uniform or
-non-negative geometric weights of a :class:`~torchsurf.structures.Meshes` batch),
-:func:`grid_graph` (the square grid of the thesis's tables, images), :func:`knn_graph`
-(point sets).
+``1/2 sum over ordered pairs`` is ``sum_e``. Builders: :func:`grid_graph` (the square grid of
+the thesis's tables, images), :func:`knn_graph` (point sets), :func:`edge_list_graph`; mesh
+edge graphs are :func:`torchsurf.ops.mesh_graph`.
 """
 
 from __future__ import annotations
@@ -18,9 +17,7 @@ import torch
 from torch import Tensor
 
 from ..errors import InputError
-from ..structures.meshes import Meshes, check_meshes
 
-MESH_WEIGHTS = ("uniform", "cotan", "scale_umbrella", "kernel")
 DIAGONALS = (None, "parallel")
 
 
@@ -161,29 +158,6 @@ def edge_list_graph(edges, weights=None, n_verts: int | None = None, dtype=torch
     pick = torch.full((key.numel(),), e.shape[0], dtype=torch.long, device=e.device).scatter_reduce(
         0, first, torch.arange(e.shape[0], device=e.device), "amin")
     return Graphs(e[pick], w[pick], torch.tensor([0, n], device=e.device))
-
-
-def mesh_graph(meshes: Meshes, weights: str = "uniform", sigma: float | None = None) -> Graphs:
-    """The edge graphs of a mesh batch (faces are only used to find the edges).
-
-    Args:
-        meshes: batch of B meshes.
-        weights: ``"uniform"`` (``w = 1``), ``"cotan"`` (``(cot a + cot b) / 2`` clamped at 0,
-            so obtuse pairs drop their edge), ``"scale_umbrella"`` (``1 / |e|``) or ``"kernel"``
-            (``exp(-|e|² / sigma²)``, ``sigma`` default the mean edge length), the symmetric
-            weights of :func:`torchsurf.ops.halfedge_weights`.
-
-    Returns:
-        :class:`Graphs` with B graphs; edges of weight 0 are left out.
-    """
-    from ..ops.laplacian import halfedge_weights
-
-    check_meshes(meshes, "mesh_graph")
-    if weights not in MESH_WEIGHTS:
-        raise InputError(f"mesh graph weights must be one of {MESH_WEIGHTS}, got {weights!r}")
-    w = halfedge_weights(meshes, weights, sigma, clamp_negative=True)[0::2]  # symmetric: one per edge
-    keep = w > 0
-    return Graphs(meshes.topology.edges[keep], w[keep].detach(), meshes.topology.vertex_ptr.clone())
 
 
 def grid_graph(ny: int, nx: int | None = None, diagonal: str | None = None, image: Tensor | None = None,
