@@ -1,0 +1,90 @@
+"""Parameters of mesh inpainting by NCC osmosis (spec ch. 7 §2.6 and §3 [D] defaults), mirrored in
+``configs/inpaint.yaml``."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from ..config import check_choices, check_positive, parameter_source, typed_fields
+from ..errors import InputError
+from ..ops.graphs import MESH_WEIGHTS
+from ..restoration.holes import FAIRINGS
+
+SCHEMES = ("implicit", "explicit")
+_NULLABLE = {"submesh_rings": int, "anchor": int}
+_CHOICES = {"scheme": SCHEMES, "weights": MESH_WEIGHTS, "patch_fairing": FAIRINGS}
+
+
+@dataclass(frozen=True)
+class InpaintParams:
+    """Settings of :func:`~torchsurf.meshosmosis.inpaint_mesh`.
+
+    Attributes:
+        scheme: ``"implicit"`` (preferred, spec §2.6 [R]) or ``"explicit"`` osmosis steps.
+        tau: time step (the explicit scheme needs ``tau < 1 / max |A_ii|``).
+        tol, max_steps: stop rule (7.14), relative change ``|u^k+1 - u^k| / |u^k|``.
+        eps: positivity offset (7.15) ``m_c = min_i delta_ic - eps * range_c``, relative to each
+            channel's data range (spec pitfall 1: the result depends on it).
+        weights: graph weights of the osmosis (``"uniform"``, ``"cotan"`` clamped, ...).
+        submesh_rings: ``r_S``, rings of ``M_S`` around the ROI (spec §2.5), Dirichlet data on
+            ``∂M_S``; ``None`` runs on the whole mesh with Neumann osmosis and an anchored
+            least-squares reconstruction (1.33).
+        roi_rings: grow the given ROI by this many rings first.
+        anchor: full-mesh mode only: vertex id of the one anchor (``None``: per component the
+            vertex farthest from the ROI, spec §2.4 [D]).
+        rescale: full-mesh mode only: divide the steady state by the mass bias ``c`` (the
+            median of ``u*/u_R`` outside the ROI, spec pitfall 2). Not in the thesis; the
+            default ``False`` keeps its (biased) steady state.
+        patch_fairing: fairing of the coarse patches of ``roi="holes"``
+            (:func:`~torchsurf.restoration.holes.close_holes`).
+        keep_longest_open: with ``roi="holes"``, leave the longest border loop open.
+        samples: surface samples of the ROI Hausdorff distance (when a reference is given).
+    """
+
+    scheme: str = "implicit"
+    tau: float = 1e3
+    tol: float = 1e-8
+    max_steps: int = 200
+    eps: float = 1e-3
+    weights: str = "uniform"
+    submesh_rings: int | None = 3
+    roi_rings: int = 0
+    anchor: int | None = None
+    rescale: bool = False
+    patch_fairing: str = "harmonic"
+    keep_longest_open: bool = False
+    samples: int = 2000
+
+    def __post_init__(self):
+        check_choices(self, _CHOICES, "inpaint")
+        check_positive(self, ("tau", "max_steps", "eps"), "inpaint")
+        if not self.tol >= 0:
+            raise InputError(f"inpaint parameter tol must be >= 0, got {self.tol}")
+        if self.submesh_rings is not None and self.submesh_rings < 1:
+            raise InputError(f"inpaint parameter submesh_rings must be >= 1 (or null: the whole mesh), "
+                             f"got {self.submesh_rings}")
+        for name in ("roi_rings", "samples"):
+            if getattr(self, name) < 0:
+                raise InputError(f"inpaint parameter {name} must be >= 0, got {getattr(self, name)}")
+        if self.anchor is not None and self.submesh_rings is not None:
+            raise InputError("inpaint parameter anchor applies to the whole-mesh mode only (submesh_rings: null)")
+
+    def replace(self, **changes) -> InpaintParams:
+        """A validated copy with ``changes`` applied (unknown names raise :class:`InputError`)."""
+        return from_mapping({**dataclasses.asdict(self), **changes}, "replace()")
+
+
+def from_mapping(values: Mapping, where: str) -> InpaintParams:
+    """:class:`InpaintParams` from a flat dict, naming ``where`` in errors."""
+    return InpaintParams(**typed_fields(InpaintParams, values, where, "inpaint", _NULLABLE, nullable=set(_NULLABLE)))
+
+
+def load_inpaint_params(source: str | os.PathLike | Mapping | InpaintParams | None = None,
+                        overrides: Mapping | None = None) -> InpaintParams:
+    """Parameters from a YAML file, a mapping or a params object (``None``: the defaults), then
+    ``overrides``."""
+    base, where = ({}, "defaults") if source is None else parameter_source(source, InpaintParams, "inpaint")
+    return from_mapping({**base, **dict(overrides or {})}, where)

@@ -1,0 +1,111 @@
+"""The ROI of mesh inpainting and the vertex sets built from it (spec ch. 7 §2.1, §2.4-§2.5).
+
+One mesh per call (a batch of one). Sets are (V,) bool vertex masks; distances are BFS hops
+along mesh edges. The ROI holds every corrupted vertex **including its rim**; its closed star
+(the faces with a corner in the ROI) must be one topological disk away from the mesh border
+(spec pitfall 3).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse
+import scipy.sparse.csgraph
+import torch
+
+from ..errors import InputError, MeshError, format_indices
+from ..structures.meshes import Meshes
+from ..texture.region import extract_region
+
+
+def ring_distance(mesh: Meshes, seeds: torch.Tensor) -> torch.Tensor:
+    """(V,) long BFS hops from the nearest vertex of ``seeds`` (V,) bool; ``-1`` where no seed
+    is reachable (another component, or no seed at all)."""
+    n = mesh.verts_packed().shape[0]
+    src = torch.nonzero(seeds.cpu()).reshape(-1).numpy()
+    if src.size == 0:
+        return torch.full((n,), -1, dtype=torch.long, device=mesh.device)
+    e = mesh.topology.edges.cpu().numpy()
+    adj = scipy.sparse.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+    d = scipy.sparse.csgraph.dijkstra(adj, directed=False, indices=src, unweighted=True, min_only=True)
+    return torch.as_tensor(np.where(np.isfinite(d), d, -1).astype(np.int64), device=mesh.device)
+
+
+def dilate(mesh: Meshes, mask: torch.Tensor, rings: int) -> torch.Tensor:
+    """(V,) bool: ``mask`` (V,) bool grown by ``rings >= 0`` edge rings."""
+    edges = mesh.topology.edges
+    out = mask.clone()
+    for _ in range(rings):
+        hit = out[edges].any(1)
+        out = out.index_fill(0, edges[hit].reshape(-1), True)
+    return out
+
+
+def outer_rim(mesh: Meshes, region: torch.Tensor) -> torch.Tensor:
+    """(V,) bool: vertices of ``region`` (V,) bool with a neighbour outside it (``∂M_S``, §2.5 [D])."""
+    e = mesh.topology.edges
+    cut = region[e[:, 0]] != region[e[:, 1]]
+    out = torch.zeros_like(region)
+    out[e[cut].reshape(-1)] = True
+    return out & region
+
+
+def check_roi(mesh: Meshes, roi, where: str = "inpaint_mesh") -> torch.Tensor:
+    """Validated (V,) bool ROI of a one-mesh batch (an empty ROI passes: the identity).
+
+    Args:
+        roi: (V,) bool mask, or (k,) integer vertex ids (0-based).
+
+    Raises:
+        InputError: bad shape or dtype, ids out of range, an ROI with every vertex of a
+            connected component (nothing left to guide the osmosis).
+        MeshError: ``problem="roi_on_border"`` (an ROI vertex on the border of an open mesh) or
+            ``"roi_not_disk"`` (its closed star is not one disk: several parts, holes, pinches).
+    """
+    n = mesh.verts_packed().shape[0]
+    r = torch.as_tensor(roi, device=mesh.device) if not isinstance(roi, torch.Tensor) else roi.to(mesh.device)
+    if r.dtype == torch.bool:
+        if r.shape != (n,):
+            raise InputError(f"{where}: an ROI mask must have one entry per vertex ({n}), got shape {tuple(r.shape)}")
+        mask = r
+    elif not r.dtype.is_floating_point and r.dim() == 1:
+        if r.numel() and (int(r.min()) < 0 or int(r.max()) >= n):
+            raise InputError(f"{where}: ROI vertex ids must lie in [0, {n})")
+        mask = torch.zeros(n, dtype=torch.bool, device=mesh.device).index_fill(0, r.long(), True)
+    else:
+        raise InputError(f"{where}: roi must be a ({n},) bool mask or 1-D integer vertex ids, got "
+                         f"{r.dtype} {tuple(r.shape)}")
+    if not bool(mask.any()):
+        return mask
+    topo = mesh.topology
+    comp = topo.components
+    full = torch.bincount(comp[mask], minlength=topo.n_components) == torch.bincount(comp, minlength=topo.n_components)
+    if bool(full.any()):
+        raise InputError(f"{where}: the ROI covers all of connected component {int(torch.nonzero(full)[0, 0])} "
+                         f"({'the whole mesh' if topo.n_components == 1 else 'a whole component'}); osmosis needs "
+                         "known data outside it")
+    border = mask & topo.is_boundary_vertex
+    if bool(border.any()):
+        ids = torch.nonzero(border).reshape(-1).tolist()
+        raise MeshError("roi_on_border", f"{where}: the ROI touches the border of the open mesh at vertices "
+                        f"{format_indices(ids, 5)}; fill the hole first (roi='holes') or shrink the ROI", ids)
+    star = mask[mesh.faces_packed()].any(1)
+    try:
+        extract_region(mesh, face_mask=star)
+    except MeshError as exc:
+        raise MeshError("roi_not_disk", f"{where}: the ROI must be one disk-like region: {exc}") from None
+    return mask
+
+
+def anchors(mesh: Meshes, roi: torch.Tensor) -> torch.Tensor:
+    """(V,) bool Dirichlet vertices of the full-mesh reconstruction (1.33), spec §2.4 [D]: per
+    connected component with ROI vertices, the vertex farthest (BFS hops) from the ROI (lowest
+    id on ties); every vertex of a component without ROI vertices (it is returned as is)."""
+    topo = mesh.topology
+    comp, k = topo.components, topo.n_components
+    dist = ring_distance(mesh, roi)
+    key = dist * (comp.numel() + 1) + (comp.numel() - torch.arange(comp.numel(), device=comp.device))
+    best = torch.full((k,), -1, dtype=torch.long, device=comp.device).scatter_reduce(0, comp, key, "amax")
+    out = key == best[comp]
+    has_roi = torch.bincount(comp[roi], minlength=k) > 0
+    return (out & (dist > 0)) | ~has_roi[comp]
