@@ -1,5 +1,6 @@
-"""Osmosis on images (thesis ch. 5-6): linear and non-linear models, explicit and semi-implicit
-schemes, shadow / spot-light removal, compact data representation, MATLAB-compatible SSIM.
+"""Osmosis on images and graphs (thesis ch. 5-6): linear and non-linear models, explicit and
+semi-implicit schemes, shadow / spot-light removal, compact data representation, MATLAB-compatible
+SSIM, and linear osmosis on weighted graphs and meshes (:mod:`.graph`).
 
 Layers: :mod:`.images` (positive float64 batches, offset, I/O), :mod:`.flux` (the edge-flux
 operator shared by grids and graphs), :mod:`.grid` (the image grid as edges, central
@@ -12,6 +13,14 @@ from .compact import canny_edges, compact_representation
 from .drift import canonical_theta, edge_drift_mask, pixel_drift
 from .evolve import OsmosisResult, build_model, evolve
 from .flux import EdgeFlux
+from .graph import (
+    GraphOsmosis,
+    GraphOsmosisResult,
+    GraphOsmosisScheme,
+    evolve_graph,
+    graph_steady_state,
+    graph_theta,
+)
 from .grid import central_gradient, grid_edges
 from .images import (
     check_images,
@@ -34,6 +43,9 @@ __all__ = [
     "PRESETS",
     "EdgeFlux",
     "ExplicitOsmosis",
+    "GraphOsmosis",
+    "GraphOsmosisResult",
+    "GraphOsmosisScheme",
     "LinearOsmosis",
     "NonlinearOsmosis",
     "OsmosisParams",
@@ -48,7 +60,10 @@ __all__ = [
     "diffusivity",
     "edge_drift_mask",
     "evolve",
+    "evolve_graph",
     "from_output_name",
+    "graph_steady_state",
+    "graph_theta",
     "grid_edges",
     "load_params",
     "mse",

@@ -41,10 +41,22 @@ STOP_RULES = ("steps", "mse", "change", "relative")
 SOLVERS = ("direct", "bicgstab")
 
 
-def lu_factor(M: Tensor):
-    """SuperLU factorization of a column diagonally dominant sparse COO ``M (n, n)`` (module doc)."""
-    return scipy.sparse.linalg.splu(to_scipy(M).tocsc(), permc_spec="MMD_AT_PLUS_A",
+def lu_factor(M):
+    """SuperLU factorization of a column diagonally dominant ``M (n, n)``, a sparse COO tensor or
+    a scipy matrix (module doc)."""
+    M = to_scipy(M) if isinstance(M, Tensor) else M
+    return scipy.sparse.linalg.splu(M.tocsc(), permc_spec="MMD_AT_PLUS_A",
                                     diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+
+
+def threaded(fn, jobs: list) -> list:
+    """``[fn(job) for job in jobs]`` on up to ``torch.get_num_threads()`` threads (SuperLU and
+    the scipy triangular solves release the GIL, so independent systems run in parallel)."""
+    workers = min(len(jobs), torch.get_num_threads())
+    if workers <= 1:
+        return [fn(job) for job in jobs]
+    with ThreadPoolExecutor(workers) as pool:
+        return list(pool.map(fn, jobs))
 
 
 class _OsmosisScheme(Scheme):
@@ -147,8 +159,7 @@ class SemiImplicitOsmosis(_OsmosisScheme):
         return add_diagonal(self.model.flux.matrix(c, theta), 1.0, scale=-self.tau)
 
     def _direct(self, flat: Tensor, c: Tensor, theta: Tensor, items: list[int]) -> Tensor:
-        """One SuperLU factor-and-solve per (image, channel), on ``torch.get_num_threads()``
-        threads (SuperLU releases the GIL, so the channels of a step run in parallel)."""
+        """One SuperLU factor-and-solve per (image, channel), the systems of a step on threads."""
         def solve(job: tuple[int, int]):
             b, ch = job
             lu = self._factors.get(job)
@@ -159,12 +170,7 @@ class SemiImplicitOsmosis(_OsmosisScheme):
             return lu.solve(flat[b, ch].cpu().numpy())
 
         jobs = [(b, ch) for b in items for ch in range(flat.shape[1])]
-        workers = min(len(jobs), torch.get_num_threads())
-        if workers > 1:
-            with ThreadPoolExecutor(workers) as pool:
-                solutions = list(pool.map(solve, jobs))
-        else:
-            solutions = [solve(job) for job in jobs]
+        solutions = threaded(solve, jobs)
         out = flat.clone()
         for (b, ch), x in zip(jobs, solutions):
             out[b, ch] = torch.from_numpy(x).to(flat.device)
