@@ -1,10 +1,11 @@
 """``torchsurf`` command line: mesh info, the demo, restoration, texture transfer, segmentation,
-osmosis, folder runs.
+osmosis, mesh inpainting, folder runs.
 
 Commands: ``info`` (mesh report), ``demo`` (the built-in default job), the restoration commands
 ``denoise``, ``fill-holes`` and ``complete``, ``transfer`` (geometric texture transfer),
-``segment`` (p-spectral segmentation), the ``osmosis`` group (image osmosis) and ``batch`` (a
-task over a folder, optionally under torchrun).
+``segment`` (p-spectral segmentation), the ``osmosis`` group (image osmosis), ``inpaint`` (mesh
+inpainting by osmosis on normal-controlled coordinates) and ``batch`` (a task over a folder,
+optionally under torchrun).
 Bad input exits with status 2 and a single line on stderr, never a traceback.
 """
 
@@ -52,11 +53,11 @@ def _demo(args) -> int:
     return 0
 
 
-def _commands_of(package: str):
-    """Handler running ``torchsurf.<package>.commands.run_command`` (imported on use, so ``--help``
+def _commands_of(package: str, module: str = "commands"):
+    """Handler running ``torchsurf.<package>.<module>.run_command`` (imported on use, so ``--help``
     stays fast); its return value, if any, is the exit status."""
     def handler(args) -> int:
-        return importlib.import_module(f".{package}.commands", __package__).run_command(args) or 0
+        return importlib.import_module(f".{package}.{module}", __package__).run_command(args) or 0
 
     return handler
 
@@ -85,6 +86,21 @@ def _add_segment(sub) -> None:
                      "write eigenvalues, RMSR, pOrth, iterations and time",
                      "write a picture of the mesh coloured by segment")
     seg.set_defaults(func=_commands_of("spectral"))
+
+
+def _add_inpaint(sub) -> None:
+    p = sub.add_parser("inpaint", help="repair a damaged region or fill holes by osmosis on normal-controlled "
+                       "coordinates (thesis ch. 7, Algorithm 6)")
+    p.add_argument("mesh", help="damaged mesh (OBJ, PLY, STL, OFF)")
+    p.add_argument("roi", help="damaged vertices with their rim: text file of 0-based vertex ids, or .npy bool "
+                   "vertex mask; or 'holes' (close every hole with a coarse patch and inpaint it)")
+    p.add_argument("out", help="output mesh path")
+    p.add_argument("--reference", metavar="MESH", help="undamaged mesh (the output's connectivity): adds the ROI "
+                   "Hausdorff distance before and after to the report")
+    _add_run_options(p, "YAML parameters (default: built-in, = configs/inpaint.yaml)", "submesh_rings=3",
+                     "write iterations, residual, mass bias c, counts, time (and Hausdorff)",
+                     "write an input / result render coloured by mean curvature")
+    p.set_defaults(func=_commands_of("meshosmosis", "inpaint_commands"))
 
 
 def _add_osmosis(sub) -> None:
@@ -165,6 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
     gtt.set_defaults(func=_commands_of("texture"))
     _add_segment(sub)
     _add_osmosis(sub)
+    _add_inpaint(sub)
     _add_batch(sub)
     return parser
 

@@ -50,18 +50,21 @@ class InpaintResult:
 
     Attributes:
         mesh: the repaired mesh ``M*`` (a batch of one; with ``roi="holes"`` it has the patches).
+        source: ``M``, the mesh that was inpainted (the input, or the input with coarse patches).
         roi: (V,) bool ROI over ``mesh``'s vertices.
         submesh: (V,) bool the vertices that were solved for (``M_S \\ ∂M_S``, or all but the
             anchors in whole-mesh mode); every other vertex equals the input's.
         delta: (V, 3) NCC ``delta_N`` of ``M``; delta_star: (V, 3) ``delta*`` after the osmosis.
         offset: (3,) ``m`` of (7.15).
         info: ``iterations``, ``converged``, ``residual`` (``|A u| / |u|`` on free rows), ``c``
-            (3,) the mass bias per channel, ``mass0`` / ``mass`` (3,), ``vertices`` / ``free``
-            counts, ``seconds``; with a reference also ``hausdorff_before`` / ``hausdorff_after``
+            (3,) the mass bias per channel (1 when no preserved vertex is free, e.g. ``r_S = 1``),
+            ``mass0`` / ``mass`` (3,) over the osmosis graph, ``vertices`` / ``roi_vertices`` /
+            ``free`` counts, ``seconds``; with a reference also ``hausdorff_before`` / ``hausdorff_after``
             (symmetric, over the ROI's faces) and ``ratio`` (before / after).
     """
 
     mesh: Meshes
+    source: Meshes
     roi: torch.Tensor
     submesh: torch.Tensor
     delta: torch.Tensor
@@ -166,11 +169,11 @@ def inpaint_mesh(meshes: Meshes, roi, params: InpaintParams | str | dict | None 
     ncc = normal_controlled_coordinates(mesh)
     delta = ncc.delta
     m = ncc_offset(delta, params.eps)
-    info = {"vertices": n, "roi": int(mask.sum())}
+    info = {"vertices": n, "roi_vertices": int(mask.sum())}
     if not bool(mask.any()):
         info.update(iterations=0, converged=True, residual=0.0, c=[1.0] * 3, free=0)
-        result = InpaintResult(mesh, mask, torch.zeros_like(mask), delta, delta.clone(), m, info)
-        return _finish(result, mesh, reference, params, t0)
+        result = InpaintResult(mesh, mesh, mask, torch.zeros_like(mask), delta, delta.clone(), m, info)
+        return _finish(result, reference, params, t0)
     u_ref = delta - m
     if params.submesh_rings is None:
         region = torch.ones_like(mask)
@@ -195,6 +198,7 @@ def inpaint_mesh(meshes: Meshes, roi, params: InpaintParams | str | dict | None 
     res = _evolve(sub, u_ref[ids], mask[ids], rim[ids] if params.submesh_rings is not None else None,
                   params, progress)
     u = res.u
+    mass0, mass = u_ref[ids].sum(0), u.sum(0)  # per channel (the core's sums pool the channels)
     kept = ~mask[ids] & ~rim[ids]
     c = mass_bias(u, u_ref[ids], kept)
     if params.rescale and params.submesh_rings is None:
@@ -205,18 +209,17 @@ def inpaint_mesh(meshes: Meshes, roi, params: InpaintParams | str | dict | None 
     verts = decoder.solve(delta_star)
     verts = torch.where(fixed_rec[:, None], v.detach(), verts)
     info.update(iterations=int(res.iterations[0]), converged=bool(res.converged[0]),
-                residual=float(res.residual[0]), c=c.tolist(), mass0=res.mass0[0].tolist(),
-                mass=res.mass[0].tolist(), free=int((~fixed_rec).sum()))
-    result = InpaintResult(mesh.with_verts(verts), mask, ~fixed_rec, delta, delta_star, m, info)
-    return _finish(result, mesh, reference, params, t0)
+                residual=float(res.residual[0]), c=c.tolist(), mass0=mass0.tolist(),
+                mass=mass.tolist(), free=int((~fixed_rec).sum()))
+    result = InpaintResult(mesh.with_verts(verts), mesh, mask, ~fixed_rec, delta, delta_star, m, info)
+    return _finish(result, reference, params, t0)
 
 
-def _finish(result: InpaintResult, damaged: Meshes, reference: Meshes | None, params: InpaintParams,
-            t0: float) -> InpaintResult:
-    """Add the ROI Hausdorff distances of ``damaged`` (``M``) and of the result to ``reference``."""
+def _finish(result: InpaintResult, reference: Meshes | None, params: InpaintParams, t0: float) -> InpaintResult:
+    """Add the ROI Hausdorff distances of ``M`` and of the result to ``reference``."""
     result.info["seconds"] = time.perf_counter() - t0
     if reference is not None:
-        before = roi_hausdorff(damaged, reference, result.roi, params.samples)
+        before = roi_hausdorff(result.source, reference, result.roi, params.samples)
         after = roi_hausdorff(result.mesh, reference, result.roi, params.samples)
         result.info.update(hausdorff_before=before, hausdorff_after=after,
                            ratio=before / after if after > 0 else float("inf"))

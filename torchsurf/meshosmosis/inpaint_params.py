@@ -31,7 +31,12 @@ class InpaintParams:
         weights: graph weights of the osmosis (``"uniform"``, ``"cotan"`` clamped, ...).
         submesh_rings: ``r_S``, rings of ``M_S`` around the ROI (spec §2.5), Dirichlet data on
             ``∂M_S``; ``None`` runs on the whole mesh with Neumann osmosis and an anchored
-            least-squares reconstruction (1.33).
+            least-squares reconstruction (1.33). Default 1, not the spec's suggested 3: every
+            extra ring lets the diffusive ROI edges bend the NCC of the preserved ring around
+            it (the boundary layer of pitfall 2), and the repair error grows with ``r_S``
+            (sphere, fandisk and bunny damages, ``scripts/bench_inpaint.py``). With ``r_S = 1``
+            the free vertices are the ROI itself, so the osmosis is the diffusion of the NCC
+            with Dirichlet data on the ring around the ROI.
         roi_rings: grow the given ROI by this many rings first.
         anchor: full-mesh mode only: vertex id of the one anchor (``None``: per component the
             vertex farthest from the ROI, spec §2.4 [D]).
@@ -50,7 +55,7 @@ class InpaintParams:
     max_steps: int = 200
     eps: float = 1e-3
     weights: str = "uniform"
-    submesh_rings: int | None = 3
+    submesh_rings: int | None = 1
     roi_rings: int = 0
     anchor: int | None = None
     rescale: bool = False

@@ -109,3 +109,39 @@ def anchors(mesh: Meshes, roi: torch.Tensor) -> torch.Tensor:
     out = key == best[comp]
     has_roi = torch.bincount(comp[roi], minlength=k) > 0
     return (out & (dist > 0)) | ~has_roi[comp]
+
+
+def damage_patch(mesh: Meshes, center: int, rings: int, kind: str = "noise", amplitude: float = 0.5,
+                 seed: int = 0) -> tuple[Meshes, torch.Tensor]:
+    """A test damage of the ``rings``-ring patch ``D`` around vertex ``center``.
+
+    ``kind="noise"``: each vertex of ``D`` moves along its normal by ``amplitude`` mean edge
+    lengths times a standard normal draw (seeded). ``kind="crush"``: ``D`` is flattened onto the
+    tangent plane at ``center`` and dented inwards by ``amplitude * R (1 - (r / R)^2)``, with ``r``
+    the distance to ``center`` and ``R`` its maximum on ``D``.
+
+    Returns:
+        the damaged mesh and the ROI (V,) bool: ``D`` plus one ring (the rim of the damage).
+    """
+    from ..ops.geometry import vertex_normals
+
+    if kind not in ("noise", "crush"):
+        raise InputError(f"damage_patch: kind must be 'noise' or 'crush', got {kind!r}")
+    v = mesh.verts_packed().detach()
+    seed_mask = torch.zeros(v.shape[0], dtype=torch.bool, device=v.device)
+    seed_mask[center] = True
+    D = dilate(mesh, seed_mask, rings)
+    normals = vertex_normals(v, mesh.faces_packed(), "area")
+    out = v.clone()
+    if kind == "noise":
+        e = mesh.topology.edges
+        scale = amplitude * (v[e[:, 0]] - v[e[:, 1]]).norm(dim=1).mean()
+        g = torch.Generator().manual_seed(seed)
+        z = torch.randn(int(D.sum()), 1, generator=g, dtype=v.dtype).to(v.device)
+        out[D] = v[D] + scale * z * normals[D]
+    else:
+        n0, p = normals[center], v[D] - v[center]
+        r = p.norm(dim=1)
+        radius = r.max().clamp(min=torch.finfo(v.dtype).tiny)
+        out[D] = v[D] - (p @ n0)[:, None] * n0 - (amplitude * radius * (1 - (r / radius) ** 2))[:, None] * n0
+    return mesh.with_verts(out), dilate(mesh, D, 1)

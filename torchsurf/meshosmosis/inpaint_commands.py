@@ -1,0 +1,77 @@
+"""The ``inpaint`` command of the CLI: ``torchsurf inpaint MESH ROI OUT [--reference MESH]
+[--config FILE] [--set KEY=VALUE] [--report JSON] [--render PNG] [--quiet] [--overwrite]``
+(the parser lives in :mod:`torchsurf.cli`).
+
+* ``MESH``: the damaged mesh ``M_1`` (OBJ, PLY, STL, OFF).
+* ``ROI``: the damaged vertices with their rim: a text file of 0-based vertex ids (whitespace or
+  one per line) or a ``.npy`` bool vertex mask / id array; or the word ``holes``: close every
+  hole with a coarse patch and inpaint patch + rim.
+
+Every output path is checked before any work and written atomically at the end, so an
+interrupted run leaves nothing partial and an input is never overwritten.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import torch
+
+from ..atomic import atomic_path, check_output_paths
+from ..config import parse_assignment
+from ..structures.io import read_index_mask
+from ..structures.meshes import Meshes
+from .inpaint import HOLES, InpaintResult, inpaint_mesh
+from .inpaint_params import load_inpaint_params
+
+
+def _outputs(args) -> list[Path]:
+    inputs = [args.mesh] + [p for p in (args.config, args.reference) if p] + ([] if args.roi == HOLES else [args.roi])
+    return check_output_paths([args.out] + [p for p in (args.report, args.render) if p], args.overwrite, inputs)
+
+
+def run_command(args) -> None:
+    """Execute a parsed ``inpaint`` command line (bad input raises typed errors, which the CLI
+    prints as one line with exit status 2).
+
+    ``args``: ``mesh``, ``roi``, ``out``, ``reference``, ``config``, ``overrides`` (list of
+    ``KEY=VALUE``), ``report``, ``render``, ``overwrite``, ``quiet``.
+    """
+    paths = _outputs(args)
+    overrides = dict(parse_assignment(a) for a in args.overrides)
+    params = load_inpaint_params(args.config, overrides)
+    mesh = Meshes.load(args.mesh)
+    roi = args.roi if args.roi == HOLES else torch.as_tensor(
+        read_index_mask(args.roi, mesh.verts_packed().shape[0], "vertex", "input"))
+    reference = Meshes.load(args.reference) if args.reference else None
+    result = inpaint_mesh(mesh, roi, params, reference=reference, progress=not args.quiet)
+    report = {"command": "inpaint", "mesh": str(args.mesh), "roi": str(args.roi), "output": str(args.out),
+              "params": {"config": args.config, **overrides}, **result.info}
+    result.mesh.save(paths[0], overwrite=args.overwrite)
+    if args.report:
+        with atomic_path(args.report, overwrite=args.overwrite) as tmp:
+            tmp.write_text(json.dumps(report, indent=2))
+    if args.render:
+        render(result, args.render, args.overwrite)
+    if not args.quiet:
+        i = result.info
+        score = f", ROI Hausdorff {i['hausdorff_before']:.3g} -> {i['hausdorff_after']:.3g}" if reference else ""
+        print(f"inpaint: {i['roi_vertices']} ROI vertices, {i['free']} solved, {i['iterations']} osmosis steps, "
+              f"c = {', '.join(f'{x:.4f}' for x in i['c'])}{score}, {i['seconds']:.1f} s; wrote {args.out}")
+
+
+def render(result: InpaintResult, path: str | Path, overwrite: bool) -> None:
+    """``M`` and ``M*`` side by side, coloured by mean curvature, seen from the ROI's normal."""
+    from ..ops import vertex_normals
+    from ..plot import render_mean_curvature
+
+    src = result.source
+    n = vertex_normals(src.verts_packed(), src.faces_packed())[result.roi].sum(0)
+    if not float(n.norm()) > 0:  # empty ROI: the default view
+        render_mean_curvature([src, result.mesh], path, ["input M", "inpainted"], overwrite=overwrite)
+        return
+    n = n / n.norm()
+    view = (math.degrees(math.asin(float(n[2].clamp(-1, 1)))), math.degrees(math.atan2(float(n[1]), float(n[0]))))
+    render_mean_curvature([src, result.mesh], path, ["input M", "inpainted"], view=view, overwrite=overwrite)
