@@ -40,19 +40,28 @@ def tutte_disk(verts: torch.Tensor, faces: torch.Tensor, loop: torch.Tensor, ang
             a counter-clockwise image).
         weights: ``"mean_value"``, ``"cotan"`` or ``"uniform"``, normalised per row.
     """
+    rim = torch.stack([torch.cos(angles), torch.sin(angles)], 1).to(verts)
+    return fixed_boundary_map(verts, faces, loop, rim, weights)
+
+
+def fixed_boundary_map(verts: torch.Tensor, faces: torch.Tensor, loop: torch.Tensor, loop_uv: torch.Tensor,
+                       weights: str = "mean_value") -> torch.Tensor:
+    """(V, 2) Tutte-type map (thesis (1.9)) of a disk mesh with ``loop`` (n_b,) pinned at
+    ``loop_uv`` (n_b, 2): every other vertex is the ``weights``-weighted (row-normalised) mean of
+    its neighbours. Bijective for positive weights and a convex boundary polygon."""
     if weights not in PARAM_WEIGHTS:
         raise InputError(f"parametrisation weights must be one of {PARAM_WEIGHTS}, got {weights!r}")
     n = verts.shape[0]
     L = laplacian(Meshes(verts, faces, validate=False), weights, "row")
     uv = verts.new_zeros(n, 2)
-    uv[loop] = torch.stack([torch.cos(angles), torch.sin(angles)], 1).to(verts)
+    uv[loop] = loop_uv.to(verts)
     free = torch.ones(n, dtype=torch.bool, device=verts.device)
     free[loop] = False
     if not bool(free.any()):
         return uv
     inner, _ = Restriction(L.indices(), free, free)(L)
     rim, _ = Restriction(L.indices(), free, ~free)(L)
-    uv[free] = solve(inner, -spmm(rim, uv[~free]))  # the fixed circle moved to the right-hand side
+    uv[free] = solve(inner, -spmm(rim, uv[~free]))  # the fixed boundary moved to the right-hand side
     return uv
 
 

@@ -1,0 +1,98 @@
+"""Parameters of mesh cloning (thesis Algorithm 5, spec §1 and §3 defaults), mirrored in
+``configs/clone.yaml``."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from ..config import check_choices, check_positive, parameter_source, typed_fields
+from ..errors import InputError
+from ..texture.param import PARAM_WEIGHTS
+from .clone_align import CENTERS
+from .clone_fields import OFFSETS
+
+BOUNDARIES = ("dirichlet", "neumann")
+GRAPH_WEIGHTS = ("uniform", "cotan", "gaussian")
+SCHEMES = ("implicit", "explicit")
+_OPTIONAL = {"roi_pair": list, "patch_pair": list, "sigma": float}
+_CHOICES = {"boundary": BOUNDARIES, "weights": GRAPH_WEIGHTS, "scheme": SCHEMES, "param_weights": PARAM_WEIGHTS,
+            "offset": OFFSETS, "center": CENTERS}
+
+
+@dataclass(frozen=True)
+class CloneParams:
+    """Settings of :func:`~torchsurf.meshosmosis.clone_mesh`.
+
+    Attributes:
+        n_ext, n_tr: widths in BFS rings of ``Omega_Ext`` and ``Omega_Tr`` (both >= 1, (7.9)).
+        boundary: ``"dirichlet"`` (default: ``dOmega`` fixed to ``u_ROI``, so the seam is closed
+            exactly) or ``"neumann"`` (the thesis's no-flux evolution; mass conservation lets
+            ``dROI`` drift by ``(c - 1)(V - m)``, reported as ``seam_gap``).
+        tau, scheme, tol, max_steps: the evolution (implicit, stop rule (7.14)).
+        weights: graph weights on ``C_Omega``: ``"uniform"`` (default; robust on its slivers),
+            ``"cotan"`` (clamped >= 0) or ``"gaussian"`` (of edge length, ``sigma``), computed
+            once on the initial geometry ``u0 + m``.
+        sigma: Gaussian width (``None``: the mean edge length).
+        param_weights: S2 weights: ``"cotan"`` (falls back to mean-value on a flip),
+            ``"mean_value"`` or ``"uniform"``.
+        offset: positivity offset (7.10): ``"min"`` (``m = min - eps * range``), ``"auto"``
+            (``m_c = 0`` on positive axes) or ``"none"``.
+        eps: ``epsilon`` of the offset, relative to the largest axis extent of the inputs.
+        align: run S1 (scale, rotate, centre the patch); ``False`` keeps the patch as placed.
+        center: S1 centre of mass: ``"mean"`` (vertex mean) or ``"area"`` (area-weighted).
+        roi_pair, patch_pair: ``(v1, v2)``, adjacent boundary vertices (ids of the target /
+            source mesh) that S1 aligns and where S2 starts the boundary walk; ``None``: the
+            smallest boundary id and its successor in face orientation.
+        merge_tol: S3 barycentric tolerance for "on an edge" / "on a vertex".
+    """
+
+    n_ext: int = 2
+    n_tr: int = 3
+    boundary: str = "dirichlet"
+    tau: float = 1e3
+    scheme: str = "implicit"
+    tol: float = 1e-8
+    max_steps: int = 200
+    weights: str = "uniform"
+    sigma: float | None = None
+    param_weights: str = "cotan"
+    offset: str = "min"
+    eps: float = 1e-3
+    align: bool = True
+    center: str = "mean"
+    roi_pair: list | None = None
+    patch_pair: list | None = None
+    merge_tol: float = 1e-12
+
+    def __post_init__(self):
+        check_choices(self, _CHOICES, "clone")
+        check_positive(self, ("tau", "eps", "merge_tol"), "clone")
+        for name in ("n_ext", "n_tr", "max_steps"):
+            if getattr(self, name) < 1:
+                raise InputError(f"clone parameter {name} must be >= 1, got {getattr(self, name)}")
+        if self.tol < 0:
+            raise InputError(f"clone parameter tol must be >= 0, got {self.tol}")
+        for name in ("roi_pair", "patch_pair"):
+            pair = getattr(self, name)
+            if pair is not None and (len(pair) != 2 or not all(isinstance(v, int) for v in pair)):
+                raise InputError(f"clone parameter {name} must be two vertex ids, got {pair!r}")
+
+    def replace(self, **changes) -> CloneParams:
+        """A validated copy with ``changes`` applied."""
+        return from_mapping({**dataclasses.asdict(self), **changes}, "replace()")
+
+
+def from_mapping(values: Mapping, where: str) -> CloneParams:
+    """:class:`CloneParams` from a flat dict, naming ``where`` in errors."""
+    return CloneParams(**typed_fields(CloneParams, values, where, "clone", _OPTIONAL, nullable=set(_OPTIONAL)))
+
+
+def load_clone_params(source: str | os.PathLike | Mapping | CloneParams | None = None,
+                      overrides: Mapping | None = None) -> CloneParams:
+    """Parameters from a YAML file, a mapping or a params object (``None``: the defaults), then
+    ``overrides``."""
+    base, where = ({}, "defaults") if source is None else parameter_source(source, CloneParams, "clone")
+    return from_mapping({**base, **(overrides or {})}, where)
