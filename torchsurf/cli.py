@@ -3,8 +3,8 @@ osmosis, folder runs.
 
 Commands: ``info`` (mesh report), ``demo`` (the built-in default job), the restoration commands
 ``denoise``, ``fill-holes`` and ``complete``, ``transfer`` (geometric texture transfer),
-``segment`` (p-spectral segmentation), the ``osmosis`` group (image osmosis) and ``batch`` (a
-task over a folder, optionally under torchrun).
+``segment`` (p-spectral segmentation), the ``osmosis`` group (image osmosis), ``clone`` (mesh
+cloning by osmosis) and ``batch`` (a task over a folder, optionally under torchrun).
 Bad input exits with status 2 and a single line on stderr, never a traceback.
 """
 
@@ -124,6 +124,18 @@ def _add_restoration(sub, name: str, help_text: str, preset: str, inputs: tuple[
     return p
 
 
+def _add_clone(sub) -> None:
+    p = sub.add_parser("clone", help="clone a disk patch into a region of a mesh by osmosis (thesis ch. 7, Alg. 5)")
+    p.add_argument("target", help="target mesh M1 (OBJ, PLY, STL, OFF)")
+    p.add_argument("roi", help="ROI: text file of 0-based vertex indices, or .npy bool vertex mask")
+    p.add_argument("patch", help="the patch P as a disk mesh file (OBJ, PLY, STL, OFF)")
+    p.add_argument("out", help="output mesh path")
+    _add_run_options(p, "YAML parameters (default: built-in, = configs/clone.yaml)", "boundary=neumann",
+                     "write seam gap, c, iterations, residual, counts and times",
+                     "write a target / result render coloured by mean curvature")
+    p.set_defaults(func=_commands_of("meshosmosis"))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="torchsurf", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -165,6 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
     gtt.set_defaults(func=_commands_of("texture"))
     _add_segment(sub)
     _add_osmosis(sub)
+    _add_clone(sub)
     _add_batch(sub)
     return parser
 

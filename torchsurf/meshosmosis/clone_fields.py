@@ -17,7 +17,7 @@ from ..errors import InputError
 from ..osmosis.drift import canonical_theta
 from ..structures.topology import Topology
 from .clone_mix import MixedTriangulation, locate_points
-from .clone_param import SquareMap
+from .clone_square import SquareMap
 
 EXT, TR, INT = 0, 1, 2
 OFFSETS = ("min", "auto", "none")

@@ -15,7 +15,7 @@ from .clone_align import CENTERS
 from .clone_fields import OFFSETS
 
 BOUNDARIES = ("dirichlet", "neumann")
-GRAPH_WEIGHTS = ("uniform", "cotan", "gaussian")
+GRAPH_WEIGHTS = ("uniform", "cotan", "kernel")
 SCHEMES = ("implicit", "explicit")
 _OPTIONAL = {"roi_pair": list, "patch_pair": list, "sigma": float}
 _CHOICES = {"boundary": BOUNDARIES, "weights": GRAPH_WEIGHTS, "scheme": SCHEMES, "param_weights": PARAM_WEIGHTS,
@@ -33,14 +33,18 @@ class CloneParams:
             ``dROI`` drift by ``(c - 1)(V - m)``, reported as ``seam_gap``).
         tau, scheme, tol, max_steps: the evolution (implicit, stop rule (7.14)).
         weights: graph weights on ``C_Omega``: ``"uniform"`` (default; robust on its slivers),
-            ``"cotan"`` (clamped >= 0) or ``"gaussian"`` (of edge length, ``sigma``), computed
+            ``"cotan"`` (clamped >= 0) or ``"kernel"`` (``exp(-|e|² / sigma²)``), computed
             once on the initial geometry ``u0 + m``.
-        sigma: Gaussian width (``None``: the mean edge length).
+        sigma: kernel width (``None``: the mean edge length).
         param_weights: S2 weights: ``"cotan"`` (falls back to mean-value on a flip),
             ``"mean_value"`` or ``"uniform"``.
         offset: positivity offset (7.10): ``"min"`` (``m = min - eps * range``), ``"auto"``
             (``m_c = 0`` on positive axes) or ``"none"``.
         eps: ``epsilon`` of the offset, relative to the largest axis extent of the inputs.
+            Default 1 (not the spec's 1e-3): the steady state on Int is ``c' u_P`` for a
+            per-axis factor ``c'`` set across Tr, i.e. the patch scaled about ``m``; a margin of
+            the data range keeps ``c'`` near 1 (osmosis then behaves like Poisson cloning),
+            while 1e-3 let a flat ROI amplify a cloned bump 5.6-fold (1.003 at ``eps = 1``).
         align: run S1 (scale, rotate, centre the patch); ``False`` keeps the patch as placed.
         center: S1 centre of mass: ``"mean"`` (vertex mean) or ``"area"`` (area-weighted).
         roi_pair, patch_pair: ``(v1, v2)``, adjacent boundary vertices (ids of the target /
@@ -60,7 +64,7 @@ class CloneParams:
     sigma: float | None = None
     param_weights: str = "cotan"
     offset: str = "min"
-    eps: float = 1e-3
+    eps: float = 1.0
     align: bool = True
     center: str = "mean"
     roi_pair: list | None = None

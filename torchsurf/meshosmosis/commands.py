@@ -1,0 +1,67 @@
+"""The ``clone`` command of the CLI: ``torchsurf clone TARGET ROI PATCH OUT`` (``--config FILE
+--set KEY=VALUE --report JSON --render PNG --quiet --overwrite``; the parser lives in
+:mod:`torchsurf.cli`).
+
+* ``TARGET``: the target mesh ``M1`` (OBJ, PLY, STL, OFF).
+* ``ROI``: its region of interest: a text file of 0-based vertex indices (whitespace or one per
+  line), or a ``.npy`` bool vertex mask or index array; the ROI is the set of faces whose three
+  corners are selected, and must be a disk away from any open border.
+* ``PATCH``: a mesh file that *is* the patch ``P`` (a disk mesh: cut it out of its source first).
+
+Every output path is checked before any work and written atomically at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import torch
+
+from ..atomic import atomic_path, check_output_paths
+from ..config import parse_assignment
+from ..structures.io import read_index_mask
+from ..structures.meshes import Meshes
+from .clone import CloneResult, run_clone
+from .clone_params import load_clone_params
+
+
+def run_command(args) -> None:
+    """Execute a parsed ``clone`` command line (bad input raises typed errors, which the CLI
+    prints as one line with exit status 2).
+
+    ``args``: ``target``, ``roi``, ``patch``, ``out``, ``config``, ``overrides`` (list of
+    ``KEY=VALUE``), ``report``, ``render``, ``overwrite``, ``quiet``.
+    """
+    inputs = [args.target, args.roi, args.patch] + ([args.config] if args.config else [])
+    paths = check_output_paths([args.out] + [p for p in (args.report, args.render) if p], args.overwrite, inputs)
+    overrides = dict(parse_assignment(a) for a in args.overrides)
+    params = load_clone_params(args.config, overrides)
+    target = Meshes.load(args.target)
+    roi = torch.as_tensor(read_index_mask(args.roi, target.verts_packed().shape[0], "vertex", "target"))
+    patch = Meshes.load(args.patch)
+    result = run_clone(target, roi, patch, None, params, progress=not args.quiet)
+    report = {"command": "clone", "target": str(args.target), "roi": str(args.roi), "patch": str(args.patch),
+              "output": str(args.out), "params": {"config": args.config, **overrides}, **result.report()}
+    result.mesh.save(paths[0], overwrite=args.overwrite)
+    if args.report:
+        with atomic_path(args.report, overwrite=args.overwrite) as tmp:
+            tmp.write_text(json.dumps(report, indent=2))
+    if args.render:
+        render(target, roi, result, args.render, args.overwrite)
+    if not args.quiet:
+        r = report
+        print(f"clone ({r['boundary']}): {r['counts']['mixed_vertices']} nodes, {r['iterations']} steps, c {r['c']:.4g}, "
+              f"seam gap {r['seam_gap_rel']:.3g} edge lengths, {r['seconds']['total']:.1f} s; wrote {args.out}")
+
+
+def render(target: Meshes, roi: torch.Tensor, result: CloneResult, path: str | Path, overwrite: bool) -> None:
+    """Target and result side by side, coloured by mean curvature, seen along the ROI's normal."""
+    from ..ops import vertex_normals
+    from ..plot import render_mean_curvature
+
+    n = vertex_normals(target.verts_packed(), target.faces_packed())[roi.to(target.device)].sum(0)
+    n = n / n.norm().clamp(min=1e-300)
+    view = (math.degrees(math.asin(float(n[2].clamp(-1, 1)))), math.degrees(math.atan2(float(n[1]), float(n[0]))))
+    render_mean_curvature([target, result.mesh], path, ["target", "clone"], view=view, overwrite=overwrite)
