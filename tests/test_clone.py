@@ -21,7 +21,7 @@ from torchsurf.meshosmosis.clone_fields import (
     positivity_offset,
     ring_distance,
 )
-from torchsurf.meshosmosis.clone_mix import mixed_triangulation
+from torchsurf.meshosmosis.clone_mix import locate_points, mixed_triangulation
 from torchsurf.meshosmosis.clone_square import SQUARE, square_boundary, square_map
 from torchsurf.osmosis.drift import canonical_theta
 from torchsurf.structures.meshes import Meshes
@@ -127,6 +127,10 @@ def test_mixed_triangulation_cases_and_count():
     assert mix.faces.shape[0] == p.faces.shape[0] + 2 * c["interior"] + 2 * c["interior_edge"] + c["boundary_edge"]
     area = signed_areas(mix.uv, mix.faces)
     assert bool((area > 0).all()) and float(area.sum()) == pytest.approx(1.0, abs=1e-12)
+    # point location: barycentric coordinates >= 0 that reproduce the points
+    face, bary = locate_points(mix.uv, p.uv, p.faces)
+    assert bool((bary >= 0).all())
+    assert torch.allclose((bary[:, :, None] * p.uv[p.faces[face]]).sum(1), mix.uv, atol=1e-12)
 
 
 # ---- fields --------------------------------------------------------------------------------

@@ -30,30 +30,51 @@ def barycentric(points: np.ndarray, tri: np.ndarray) -> np.ndarray:
     return np.stack([cross(points, b, c), cross(a, points, c), cross(a, b, points)], -1) / area[..., None]
 
 
-def locate_points(points: torch.Tensor, uv: torch.Tensor, faces: torch.Tensor, chunk: int = 256
+def locate_points(points: torch.Tensor, uv: torch.Tensor, faces: torch.Tensor, pad: float = 1e-9
                   ) -> tuple[torch.Tensor, torch.Tensor]:
     """Containing triangle of each point of a planar triangulation.
 
+    Triangles are binned by bounding box on a uniform grid of about ``F`` cells, so each point
+    is tested against the few triangles of its cell.
+
     Args:
-        points: (k, 2); uv: (n, 2); faces: (F, 3) long, counter-clockwise.
+        points: (k, 2); uv: (n, 2); faces: (F, 3) long, counter-clockwise; pad: bounding-box
+            margin (points a round-off outside still find their triangle).
     Returns:
         face: (k,) long, the triangle whose smallest barycentric coordinate is largest (the
         containing one; the nearest for points a round-off outside); bary: (k, 3) there,
         clamped at 0 and renormalised.
     """
     p, tri = points.detach().cpu().numpy(), uv.detach().cpu().numpy()[faces.cpu().numpy()]
-    lo, hi = tri.min(1), tri.max(1)
-    face = np.empty(p.shape[0], dtype=np.int64)
-    bary = np.empty((p.shape[0], 3))
-    for s in range(0, p.shape[0], chunk):
-        q = p[s:s + chunk]
-        near = ((q[:, None] >= lo - 1e-9) & (q[:, None] <= hi + 1e-9)).all(-1)  # bounding-box filter
-        b = barycentric(q[:, None], tri[None])
-        score = np.where(near, b.min(-1), -np.inf)
-        best = score.argmax(1)
-        face[s:s + chunk] = best
-        bary[s:s + chunk] = b[np.arange(q.shape[0]), best]
-    bary = np.clip(bary, 0, None)
+    lo, hi = tri.min(1) - pad, tri.max(1) + pad
+    origin, size = lo.min(0), np.maximum(hi.max(0) - lo.min(0), 1e-300)
+    g = max(1, int(np.sqrt(tri.shape[0])))
+    def cell(x):
+        return np.clip(((x - origin) / size * g).astype(np.int64), 0, g - 1)
+    c0, c1 = cell(lo), cell(hi)
+    span = c1 - c0 + 1
+    count = span[:, 0] * span[:, 1]
+    owner = np.repeat(np.arange(tri.shape[0]), count)
+    k = np.arange(owner.size) - np.repeat(np.cumsum(count) - count, count)  # cell rank within its box
+    cells = (c0[owner, 0] + k // span[owner, 1]) * g + c0[owner, 1] + k % span[owner, 1]
+    order = np.argsort(cells, kind="stable")
+    ptr = np.searchsorted(cells[order], np.arange(g * g + 1))
+    members = owner[order]
+    pc = cell(p)
+    pc = pc[:, 0] * g + pc[:, 1]
+    n_cand = ptr[pc + 1] - ptr[pc]
+    if (n_cand == 0).any():
+        raise SolverError("point location: a point lies outside the triangulation")
+    who = np.repeat(np.arange(p.shape[0]), n_cand)
+    cand = members[np.repeat(ptr[pc], n_cand) + np.arange(who.size) - np.repeat(np.cumsum(n_cand) - n_cand, n_cand)]
+    b = barycentric(p[who], tri[cand])
+    inside = ((p[who] >= lo[cand]) & (p[who] <= hi[cand])).all(1)
+    score = np.where(inside, b.min(1), -np.inf)
+    start = np.cumsum(n_cand) - n_cand
+    best_score = np.maximum.reduceat(score, start)
+    first = np.flatnonzero(score == best_score[who])
+    pick = first[np.unique(who[first], return_index=True)[1]]
+    face, bary = cand[pick], np.clip(b[pick], 0, None)
     bary /= bary.sum(1, keepdims=True)
     return torch.from_numpy(face), torch.from_numpy(bary).to(uv.dtype)
 
