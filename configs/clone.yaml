@@ -13,6 +13,8 @@ offset: min              # (7.10): m = min - eps * range; auto: 0 on positive ax
 eps: 1.0                 # offset margin in units of the data range (the spec's 1e-3 amplifies the patch, see docs)
 align: true              # S1: boundary-length scale, frame rotation, centroid translation
 center: mean             # S1 centre of mass: vertex mean, or area (area-weighted)
-roi_pair: null           # [v1, v2] adjacent ROI boundary vertices (target ids); null: smallest id + successor
+roi_pair: null           # [v1, v2] adjacent ROI boundary vertices (target ids); null: by `pairs`
 patch_pair: null         # [v1, v2] on the patch boundary (patch ids)
+pairs: direction         # default pairs: v1 furthest along `direction` (+ successor), or first (smallest id)
+direction: null          # [x, y, z]; null: per patch the axis most orthogonal to its mean normal
 merge_tol: 1.0e-12       # S3 barycentric tolerance (on an edge / on a vertex)

@@ -11,7 +11,7 @@ import torch
 from torchsurf.cli import main
 from torchsurf.errors import InputError, MeshError
 from torchsurf.meshosmosis import CloneParams, clone_mesh, load_clone_params
-from torchsurf.meshosmosis.clone_align import align_patch
+from torchsurf.meshosmosis.clone_align import align_patch, default_pair
 from torchsurf.meshosmosis.clone_fields import (
     EXT,
     INT,
@@ -32,9 +32,11 @@ from torchsurf.texture.region import extract_region
 BUMP = 0.25
 
 
-def bump_patch(n=21):
+def bump_patch(n=27):
+    """A plane with a Gaussian bump of height ``BUMP``, cut to the round disk ``r < 0.5``."""
     v, f = grid(n, n, height=lambda x, y: BUMP * torch.exp(-((x - .5) ** 2 + (y - .5) ** 2) / (2 * 0.1 ** 2)))
-    return Meshes(v, f)
+    keep = ((v[:, :2] - 0.5).norm(dim=1) < 0.5)[f].all(1)
+    return Meshes(v, f[keep], validate=False).drop_unreferenced()
 
 
 @pytest.fixture(scope="module")
@@ -192,6 +194,24 @@ def test_clone_onto_itself_is_the_identity(wavy, boundary):
     assert r.info["c"] == pytest.approx(1.0, abs=1e-12) and r.info["seam_gap"] < 1e-12
 
 
+def test_clone_from_a_moved_copy_is_the_identity(wavy):
+    mesh, roi = wavy
+    q = torch.linalg.matrix_exp(torch.tensor([[0, -0.7, 0.2], [0.7, 0, -0.4], [-0.2, 0.4, 0]], dtype=torch.float64))
+    moved = Meshes(3.0 * mesh.verts_packed() @ q.T + 2.0, mesh.faces_packed())
+    r = clone_mesh(mesh, roi, moved, roi, pairs="first")  # S1 undoes the similarity, the ids pair the loops
+    assert r.info["scale"] == pytest.approx(1 / 3, rel=1e-12)
+    assert float((r.mesh.verts_packed() - mesh.verts_packed()).abs().max()) < 1e-6
+
+
+def test_default_pair_is_furthest_along_the_direction():
+    v, f, loop = local_disk(Meshes(*grid(7, 7, jitter=0.3)))
+    d = torch.tensor([0.3, 1.0, 0.0], dtype=torch.float64)
+    v1, v2 = default_pair(v, f, loop, d.tolist())
+    assert int(v1) == int(loop[int(((v[loop] - v.mean(0)) @ d).argmax())])
+    k = loop.tolist().index(v1)
+    assert v2 == int(loop[(k + 1) % loop.numel()])
+
+
 # ---- acceptance 2: bump onto a flat and a spherical ROI ----------------------------------------
 def _bump_height(r, up):
     x = r.mesh.verts_packed()[r.node_ids[r.classes == INT]] @ up
@@ -223,7 +243,7 @@ def test_clone_bump_onto_sphere_cap(sphere):
     assert r.info["seam_gap_rel"] <= 0.01 and r.info["seam_gap"] == 0.0
     assert len(topo.boundary_loops) == 0 and topo.n_components == 1
     assert out.verts_packed().shape[0] - topo.n_edges + out.faces_packed().shape[0] == 2  # still a sphere
-    assert 0.95 < _bump_height(r, torch.tensor([0, 0, 1.0], dtype=torch.float64)) < 1.15
+    assert 0.95 < _bump_height(r, torch.tensor([0, 0, 1.0], dtype=torch.float64)) < 1.1
     ext = r.node_ids[r.classes == EXT]
     assert float((out.verts_packed()[ext].norm(dim=1) - 1).abs().max()) < 0.05  # Ext keeps the sphere
 

@@ -30,7 +30,7 @@ from ..ops.graphs import mesh_graph
 from ..osmosis.graph import GraphOsmosisResult, evolve_graph
 from ..structures.meshes import Meshes, check_meshes
 from ..texture.region import Region, extract_region
-from .clone_align import align_patch, oriented_loops
+from .clone_align import align_patch, default_pair, oriented_loops
 from .clone_fields import (
     EXT,
     INT,
@@ -131,6 +131,9 @@ def run_clone(target: Meshes, roi, source: Meshes, patch, params: CloneParams,
     p_region = _disk(source, patch, "patch")
     r_verts, r_faces, r_loop, r_pair = _local(target, region, params.roi_pair)
     p_verts, p_faces, p_loop, p_pair = _local(source, p_region, params.patch_pair)
+    if params.pairs == "direction":
+        r_pair = r_pair or default_pair(r_verts, r_faces, r_loop, params.direction)
+        p_pair = p_pair or default_pair(p_verts, p_faces, p_loop, params.direction)
     r_loop, p_loop = oriented_loops(r_loop, r_pair, p_loop, p_pair)
     scale = 1.0
     if params.align:

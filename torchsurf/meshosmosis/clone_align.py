@@ -7,7 +7,8 @@ F_ROI F_P^T`` where each frame ``F = [e1 e2 e3]`` has ``e1`` along the first bou
 (right-handed), and ``c`` the vertex mean (or the area-weighted vertex mean).
 
 The pairs also fix where both boundary walks start (``v1``) and their direction (``v1 -> v2``,
-which must agree with the face orientation of both patches): :func:`orient_loop`.
+which must agree with the face orientation of both patches): :func:`orient_loop`. Without user
+pairs, :func:`default_pair` takes on each loop the vertex furthest along a common direction.
 """
 
 from __future__ import annotations
@@ -45,8 +46,8 @@ def orient_loop(loop: torch.Tensor, pair, what: str) -> tuple[torch.Tensor, bool
     """``loop`` (n_b,) (face orientation) rolled to start at the pair's ``v1``.
 
     Args:
-        pair: ``None`` (``v1 = loop[0]``, the smallest id, ``v2 = loop[1]``) or two adjacent
-            boundary vertex ids ``(v1, v2)`` in the patch's own numbering.
+        pair: ``None`` (``v1 = loop[0]``, ``v2 = loop[1]``) or two adjacent boundary vertex ids
+            ``(v1, v2)`` in the patch's own numbering (:func:`default_pair` picks one).
     Returns:
         the rolled loop and whether the pair ran against the face orientation (then ``v2`` is
         the new start, so the walk still follows the faces).
@@ -68,6 +69,21 @@ def orient_loop(loop: torch.Tensor, pair, what: str) -> tuple[torch.Tensor, bool
     if (k2 + 1) % n == k1:
         return loop.roll(-k2), True
     raise InputError(f"{what} pair {pair!r}: the two vertices are not adjacent on the boundary loop")
+
+
+def default_pair(verts: torch.Tensor, faces: torch.Tensor, loop: torch.Tensor, direction=None) -> list[int]:
+    """``[v1, v2]`` when the user gives no pair: ``v1`` the boundary vertex furthest along
+    ``direction`` (3,) from the vertex mean, ``v2`` its successor in face orientation. ``None``:
+    the coordinate axis most orthogonal to the patch's mean normal (so two patches modelled in
+    the same pose pick corresponding starts)."""
+    if direction is None:
+        n = face_cross(verts, faces).sum(0)
+        direction = torch.eye(3, dtype=verts.dtype)[int(n.abs().argmin())]
+    d = torch.as_tensor(direction, dtype=verts.dtype).reshape(-1)
+    if d.shape != (3,) or not bool(torch.isfinite(d).all()) or not float(d.norm()) > 0:
+        raise InputError(f"direction must be three finite coordinates, not all 0, got {direction!r}")
+    k = int(((verts[loop] - verts.mean(0)) @ d).argmax())
+    return [int(loop[k]), int(loop[(k + 1) % loop.numel()])]
 
 
 def oriented_loops(roi_loop: torch.Tensor, roi_pair, patch_loop: torch.Tensor, patch_pair

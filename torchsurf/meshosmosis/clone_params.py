@@ -17,9 +17,10 @@ from .clone_fields import OFFSETS
 BOUNDARIES = ("dirichlet", "neumann")
 GRAPH_WEIGHTS = ("uniform", "cotan", "kernel")
 SCHEMES = ("implicit", "explicit")
-_OPTIONAL = {"roi_pair": list, "patch_pair": list, "sigma": float}
+PAIR_RULES = ("direction", "first")
+_OPTIONAL = {"roi_pair": list, "patch_pair": list, "sigma": float, "direction": list}
 _CHOICES = {"boundary": BOUNDARIES, "weights": GRAPH_WEIGHTS, "scheme": SCHEMES, "param_weights": PARAM_WEIGHTS,
-            "offset": OFFSETS, "center": CENTERS}
+            "offset": OFFSETS, "center": CENTERS, "pairs": PAIR_RULES}
 
 
 @dataclass(frozen=True)
@@ -48,8 +49,13 @@ class CloneParams:
         align: run S1 (scale, rotate, centre the patch); ``False`` keeps the patch as placed.
         center: S1 centre of mass: ``"mean"`` (vertex mean) or ``"area"`` (area-weighted).
         roi_pair, patch_pair: ``(v1, v2)``, adjacent boundary vertices (ids of the target /
-            source mesh) that S1 aligns and where S2 starts the boundary walk; ``None``: the
-            smallest boundary id and its successor in face orientation.
+            source mesh) that S1 aligns and where S2 starts the boundary walk; ``None``: by
+            ``pairs``.
+        pairs: default pairs: ``"direction"`` (``v1`` the boundary vertex furthest along
+            ``direction`` from the patch's vertex mean, ``v2`` its successor in face order) or
+            ``"first"`` (the smallest boundary id and its successor).
+        direction: (x, y, z) for ``pairs="direction"``; ``None``: per patch, the coordinate
+            axis most orthogonal to its mean normal.
         merge_tol: S3 barycentric tolerance for "on an edge" / "on a vertex".
     """
 
@@ -69,6 +75,8 @@ class CloneParams:
     center: str = "mean"
     roi_pair: list | None = None
     patch_pair: list | None = None
+    pairs: str = "direction"
+    direction: list | None = None
     merge_tol: float = 1e-12
 
     def __post_init__(self):
@@ -83,6 +91,8 @@ class CloneParams:
             pair = getattr(self, name)
             if pair is not None and (len(pair) != 2 or not all(isinstance(v, int) for v in pair)):
                 raise InputError(f"clone parameter {name} must be two vertex ids, got {pair!r}")
+        if self.direction is not None and len(self.direction) != 3:
+            raise InputError(f"clone parameter direction must be three coordinates, got {self.direction!r}")
 
     def replace(self, **changes) -> CloneParams:
         """A validated copy with ``changes`` applied."""
