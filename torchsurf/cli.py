@@ -88,7 +88,8 @@ def _add_segment(sub) -> None:
 
 
 def _add_osmosis(sub) -> None:
-    group = sub.add_parser("osmosis", help="osmosis on images (thesis ch. 5-6): shadow removal, compact data")
+    group = sub.add_parser("osmosis", help="osmosis on images (thesis ch. 5-6): shadow removal, compact data; "
+                           "and on mesh vertex fields")
     actions = group.add_subparsers(dest="action", required=True)
     for name, text in (("remove-shadow", "remove a shadow given its boundary band mask"),
                        ("remove-spotlight", "remove a spot light given its boundary band mask"),
@@ -108,6 +109,21 @@ def _add_osmosis(sub) -> None:
                          "configs/osmosis-*.yaml)", "thickening=4",
                          "write parameters, steps, residuals, time and scores", "write input | mask | result side by side")
         p.set_defaults(func=_commands_of("osmosis"))
+    p = actions.add_parser("mesh-field", help="edit a vertex field of a mesh by graph osmosis (thesis 5.6): "
+                           "remove a shadow-like region, or rebuild the field from its drift")
+    p.add_argument("mesh", help="mesh file (OBJ, PLY, OFF, STL); its geometry is not changed")
+    p.add_argument("field", help=".npy array (V,) or (V, C), or a mesh file with vertex colours")
+    p.add_argument("out", help="output .npy (the edited field) or .ply (the mesh with the field as colours)")
+    p.add_argument("--shadow", metavar="ROI", help="shadowed vertices: text file of 0-based indices or a .npy "
+                   "bool mask (default: none; the field is rebuilt from its drift)")
+    p.add_argument("--band", type=int, help="rings of the drift-free band around the shadow border (default 1)")
+    p.add_argument("--init", choices=("field", "constant"), help="initial data (default: the field)")
+    p.add_argument("--weights", choices=("uniform", "cotan", "scale_umbrella", "kernel"),
+                   help="mesh graph weights (default uniform)")
+    _add_run_options(p, "preset name or YAML file (default: mesh-field; configs/osmosis-mesh-field.yaml)", "tau=1e4",
+                     "write parameters, steps, residuals, masses and time",
+                     "write the input and edited fields (grey) side by side")
+    p.set_defaults(func=_commands_of("osmosis"))
 
 
 def _add_restoration(sub, name: str, help_text: str, preset: str, inputs: tuple[str, ...]):

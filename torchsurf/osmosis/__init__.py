@@ -1,6 +1,7 @@
 """Osmosis on images and graphs (thesis ch. 5-6): linear and non-linear models, explicit and
 semi-implicit schemes, shadow / spot-light removal, compact data representation, MATLAB-compatible
-SSIM, and linear osmosis on weighted graphs and meshes (:mod:`.graph`).
+SSIM, and linear osmosis on weighted graphs and meshes (:mod:`.graph`; non-local kernel graphs in
+:mod:`.nonlocal_graph`).
 
 Layers: :mod:`.images` (positive float64 batches, offset, I/O), :mod:`.flux` (the edge-flux
 operator shared by grids and graphs), :mod:`.grid` (the image grid as edges, central
@@ -34,6 +35,12 @@ from .images import (
 from .linear import LinearOsmosis
 from .masks import thicken
 from .nonlinear import NonlinearOsmosis, diffusivity
+from .nonlocal_graph import (
+    kernel_constant,
+    mesh_nonlocal_graph,
+    nonlocal_graph,
+    nonlocal_weights,
+)
 from .params import PRESETS, OsmosisParams, from_output_name, load_params
 from .schemes import ExplicitOsmosis, SemiImplicitOsmosis
 from .shadow import remove_shadow, remove_spotlight
@@ -65,8 +72,12 @@ __all__ = [
     "graph_steady_state",
     "graph_theta",
     "grid_edges",
+    "kernel_constant",
     "load_params",
+    "mesh_nonlocal_graph",
     "mse",
+    "nonlocal_graph",
+    "nonlocal_weights",
     "pixel_drift",
     "positive",
     "psnr",

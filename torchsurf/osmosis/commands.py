@@ -1,5 +1,5 @@
-"""The osmosis commands of the CLI: ``osmosis remove-shadow``, ``osmosis remove-spotlight`` and
-``osmosis compact``.
+"""The osmosis commands of the CLI: ``osmosis remove-shadow``, ``osmosis remove-spotlight``,
+``osmosis compact`` and ``osmosis mesh-field`` (:mod:`.mesh_field_commands`).
 
 Every output path is checked before any work starts (never an input, never an existing file
 without ``--overwrite``) and written atomically at the end.
@@ -55,6 +55,10 @@ def _scores(x, ref) -> dict:
 
 def run_command(args) -> None:
     """Execute a parsed ``osmosis`` command line (``args.action`` names the sub-command)."""
+    if args.action == "mesh-field":
+        from .mesh_field_commands import run_mesh_field
+
+        return run_mesh_field(args)
     inputs = [p for p in (args.image, args.mask, args.reference) if p]
     paths = check_output_paths([args.out] + [p for p in (args.report, args.render) if p], args.overwrite, inputs)
     params, config, overrides = _params(args)

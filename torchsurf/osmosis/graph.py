@@ -33,7 +33,7 @@ from torch import Tensor
 
 from ..errors import InputError, SolverError, StabilityError
 from ..linalg import to_scipy
-from ..loop import RunResult, Scheme, item_norm, item_sum, relative_change, run
+from ..loop import RunResult, Scheme, item_norm, relative_change, run
 from ..structures.graphs import Graphs
 from .drift import canonical_theta
 from .flux import EdgeFlux
@@ -241,9 +241,14 @@ def evolve_graph(graph: Graphs, u0: Tensor, theta: Tensor, tau: float = 1e3, sch
     model = GraphOsmosis(graph, theta.to(graph.device) if isinstance(theta, Tensor) else theta, u0.shape[1], fixed)
     s = GraphOsmosisScheme(model, u0, tau, scheme)
     result = run(s, max_iter=max_steps, tol=tol, progress=progress)
-    u, vb = result.state["u"], graph.vertex_batch
+    u = result.state["u"]
     return GraphOsmosisResult(u, result.iterations, result.converged, model.free_residual(u).cpu(),
-                              item_sum(u0, vb, len(graph)).cpu(), item_sum(u, vb, len(graph)).cpu(), result)
+                              channel_mass(graph, u0).cpu(), channel_mass(graph, u).cpu(), result)
+
+
+def channel_mass(graph: Graphs, u: Tensor) -> Tensor:
+    """``(B, C)`` sums of ``u (N, C)`` over each graph's nodes (conserved without fixed nodes)."""
+    return torch.zeros(len(graph), u.shape[1], dtype=u.dtype, device=u.device).index_add_(0, graph.vertex_batch, u)
 
 
 def graph_steady_state(graph: Graphs, u0: Tensor, theta: Tensor, fixed: Tensor | None = None) -> Tensor:

@@ -93,15 +93,28 @@ def read_mesh(path: str | os.PathLike, triangulate: bool = False) -> tuple[np.nd
         raise MeshFileError(f"{p}: no such file")
     if p.suffix.lower() == ".obj":
         return _read_obj(p, triangulate)
+    mesh = load_trimesh(p)
+    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+
+
+def load_trimesh(path: str | os.PathLike):
+    """One ``trimesh.Trimesh`` from a file, unprocessed (vertex order and attributes as stored).
+
+    Raises:
+        MeshFileError: missing, unreadable or non-mesh file.
+    """
     import trimesh
 
+    p = _check_path(path)
+    if not p.is_file():
+        raise MeshFileError(f"{p}: no such file")
     try:
         mesh = trimesh.load(str(p), process=False, force="mesh")
     except Exception as exc:  # trimesh raises many types for corrupt input
         raise MeshFileError(f"{p}: cannot read mesh ({type(exc).__name__}: {exc})") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.vertices) == 0:
         raise MeshFileError(f"{p}: file holds no triangle mesh")
-    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+    return mesh
 
 
 def write_mesh(path: str | os.PathLike, verts: np.ndarray, faces: np.ndarray, overwrite: bool = False,
