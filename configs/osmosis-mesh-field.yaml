@@ -1,5 +1,8 @@
 # torchsurf osmosis mesh-field: graph osmosis of a vertex field (thesis 5.6); the built-in defaults.
-weights: uniform   # symmetric and positive on any mesh (cotan may be negative, uniform 1/|N(i)| is asymmetric)
+weights: uniform   # symmetric and positive on any mesh (cotan may be negative, uniform 1/|N(i)| is asymmetric);
+                   # nonlocal: the eps-rescaled Gaussian kernel graph (5.3)
+eps_edges: 2.0     # non-local kernel scale, in mean edge lengths
+support: 3.0       # non-local kernel support, in units of the scale
 band: 1            # rings of the drift-free band around the shadow border
 init: field        # u0 = f; "constant": the field's mean (the field is rebuilt from its drift)
 offset: 0.01       # added to the field (colours may be 0), removed after

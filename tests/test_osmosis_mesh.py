@@ -20,6 +20,7 @@ from torchsurf.osmosis import (
 from torchsurf.osmosis.mesh_field import (
     edit_mesh_field,
     load_mesh_field_params,
+    mesh_graph_of,
     ring_band,
 )
 from torchsurf.structures import Meshes, icosphere
@@ -190,3 +191,13 @@ def test_shadow_removed_from_a_colour_field_on_a_shared_mesh():
     assert bool((after > 0.85).all()), after
     err = lambda y: float((y - truth)[shadow].abs().mean())
     assert err(r.field) < 0.5 * err(f)
+
+
+def test_nonlocal_weights_edit_a_field_too():
+    mesh, truth, _, _ = _coloured_sphere()
+    r = edit_mesh_field(mesh, truth, None, {"weights": "nonlocal", "init": "constant", "tol": 1e-12})
+    assert torch.allclose(r.field, truth, atol=1e-9)  # any positive symmetric weights: A v = 0
+    two = Meshes([mesh.verts_packed(), 2 * mesh.verts_packed()], [mesh.faces_packed()] * 2)
+    g = mesh_graph_of(two, load_mesh_field_params(None, {"weights": "nonlocal"}))
+    assert len(g) == 2 and torch.equal(g.valence()[:mesh.verts_packed().shape[0]],
+                                       g.valence()[mesh.verts_packed().shape[0]:])  # per-mesh scale

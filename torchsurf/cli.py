@@ -118,8 +118,8 @@ def _add_osmosis(sub) -> None:
                    "bool mask (default: none; the field is rebuilt from its drift)")
     p.add_argument("--band", type=int, help="rings of the drift-free band around the shadow border (default 1)")
     p.add_argument("--init", choices=("field", "constant"), help="initial data (default: the field)")
-    p.add_argument("--weights", choices=("uniform", "cotan", "scale_umbrella", "kernel"),
-                   help="mesh graph weights (default uniform)")
+    p.add_argument("--weights", choices=("uniform", "cotan", "scale_umbrella", "kernel", "nonlocal"),
+                   help="mesh graph weights (default uniform; nonlocal: the Gaussian kernel graph of 5.3)")
     _add_run_options(p, "preset name or YAML file (default: mesh-field; configs/osmosis-mesh-field.yaml)", "tau=1e4",
                      "write parameters, steps, residuals, masses and time",
                      "write the input and edited fields (grey) side by side")

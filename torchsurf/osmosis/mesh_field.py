@@ -23,12 +23,15 @@ from torch import Tensor
 
 from ..config import check_choices, check_positive, parameter_source, typed_fields
 from ..errors import InputError
+from ..ops.geometry import mean_edge_length
 from ..ops.graphs import MESH_WEIGHTS, mesh_graph
 from ..structures.graphs import Graphs
 from ..structures.meshes import Meshes, check_meshes
 from .graph import GRAPH_SCHEMES, GraphOsmosisResult, evolve_graph, graph_theta
+from .nonlocal_graph import mesh_nonlocal_graph
 
 INITS = ("field", "constant")
+WEIGHTS = (*MESH_WEIGHTS, "nonlocal")
 
 
 @dataclass(frozen=True)
@@ -37,7 +40,10 @@ class MeshFieldParams:
 
     Attributes:
         weights: mesh graph weights (:func:`~torchsurf.ops.mesh_graph`; uniform by default:
-            symmetric, positive, so P2/P3 hold on any mesh).
+            symmetric, positive, so P2/P3 hold on any mesh), or ``"nonlocal"``: the kernel graph
+            of :func:`~torchsurf.osmosis.mesh_nonlocal_graph` (§5.3).
+        eps_edges, support: the non-local kernel scale in mean edge lengths of each mesh, and its
+            support in units of the scale.
         band: rings of the drift-free band around the shadow boundary (``>= 1``).
         init: ``"field"`` (``u0 = f``) or ``"constant"`` (``u0`` = the per-channel mean of ``f``).
         offset: added to ``f`` before the evolution, removed after it (``> 0`` for colours with zeros).
@@ -45,6 +51,8 @@ class MeshFieldParams:
     """
 
     weights: str = "uniform"
+    eps_edges: float = 2.0
+    support: float = 3.0
     band: int = 1
     init: str = "field"
     offset: float = 0.01
@@ -54,8 +62,8 @@ class MeshFieldParams:
     max_steps: int = 200
 
     def __post_init__(self):
-        check_choices(self, {"weights": MESH_WEIGHTS, "init": INITS, "scheme": GRAPH_SCHEMES}, "mesh-field")
-        check_positive(self, ("tau", "offset"), "mesh-field")
+        check_choices(self, {"weights": WEIGHTS, "init": INITS, "scheme": GRAPH_SCHEMES}, "mesh-field")
+        check_positive(self, ("tau", "offset", "eps_edges", "support"), "mesh-field")
         for name in ("band", "max_steps"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -78,6 +86,15 @@ def load_mesh_field_params(source: str | os.PathLike | Mapping | MeshFieldParams
     base, where = parameter_source("mesh-field" if source is None else source, MeshFieldParams, "mesh-field",
                                    PRESETS)
     return MeshFieldParams(**typed_fields(MeshFieldParams, {**base, **(overrides or {})}, where, "mesh-field"))
+
+
+def mesh_graph_of(meshes: Meshes, prm: MeshFieldParams) -> Graphs:
+    """The graph of ``prm.weights`` on the batch (non-local: ``eps = eps_edges`` mean edge lengths)."""
+    if prm.weights != "nonlocal":
+        return mesh_graph(meshes, prm.weights)
+    eps = prm.eps_edges * mean_edge_length(meshes.verts_packed().detach(), meshes.topology, meshes.edge_batch,
+                                           len(meshes))
+    return mesh_nonlocal_graph(meshes, eps, prm.support)
 
 
 def ring_band(graph: Graphs, region: Tensor, rings: int = 1) -> Tensor:
@@ -136,7 +153,7 @@ def edit_mesh_field(meshes: Meshes, field: Tensor, shadow: Tensor | None = None,
     if f.dim() != 2 or f.shape[0] != n or not f.is_floating_point():
         raise InputError(f"edit_mesh_field: field must be (N, C) float with N = {n} vertices, got {tuple(f.shape)}")
     f = f.to(device=meshes.device, dtype=meshes.dtype)
-    graph = mesh_graph(meshes, prm.weights)
+    graph = mesh_graph_of(meshes, prm)
     v = f + prm.offset
     theta = graph_theta(graph, v)
     band = torch.zeros(n, dtype=torch.bool, device=meshes.device)

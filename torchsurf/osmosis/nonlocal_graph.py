@@ -42,23 +42,25 @@ def kernel_constant(dim: int, support: float = 3.0) -> float:
     return 1.0 / math.sqrt(moment)
 
 
-def nonlocal_weights(dist: Tensor, eps: float, dim: int, support: float = 3.0) -> Tensor:
-    """``W_eps(dist)²`` of pair distances ``dist (M,)`` (0 beyond ``eps * support``)."""
-    if not eps > 0:
-        raise InputError(f"kernel scale eps must be > 0, got {eps}")
+def nonlocal_weights(dist: Tensor, eps, dim: int, support: float = 3.0) -> Tensor:
+    """``W_eps(dist)²`` of pair distances ``dist (M,)`` (0 beyond ``eps * support``); ``eps`` a
+    scalar or ``(M,)`` per pair."""
+    eps = torch.as_tensor(eps, dtype=dist.dtype, device=dist.device)
+    if not bool((eps > 0).all()):
+        raise InputError(f"kernel scale eps must be > 0, got {eps.tolist()}")
     kappa = kernel_constant(dim, support)
     z = dist / eps
     w = (kappa ** 2) * torch.exp(-2 * z ** 2) / eps ** (dim + 2)
     return torch.where(z < support, w, torch.zeros_like(w))
 
 
-def nonlocal_graph(points: Tensor, eps: float, cell, dim: int | None = None, support: float = 3.0,
+def nonlocal_graph(points: Tensor, eps, cell, dim: int | None = None, support: float = 3.0,
                    vertex_ptr: Tensor | None = None) -> Graphs:
     """Graph of all pairs closer than ``eps * support`` with weights ``cell_ij W_eps(x_i - x_j)²``.
 
     Args:
         points: ``(N, D)`` float64 positions (packed over the graphs of ``vertex_ptr``).
-        eps: kernel scale; support: ``R`` in units of ``eps``.
+        eps: kernel scale, one value or ``(B,)`` per graph; support: ``R`` in units of ``eps``.
         cell: quadrature measure, a scalar (``h^d`` of a grid) or ``(N,)`` per point (the pair
             gets ``sqrt(c_i c_j)``).
         dim: the data's intrinsic dimension ``d`` (default ``D``; 2 for a surface in 3-D).
@@ -70,24 +72,25 @@ def nonlocal_graph(points: Tensor, eps: float, cell, dim: int | None = None, sup
     x = torch.as_tensor(points)
     if x.dim() != 2 or not x.is_floating_point() or x.shape[0] < 2:
         raise InputError(f"points must be an (N, D) float tensor with N >= 2, got {tuple(x.shape)}")
-    if not eps > 0 or not support > 0:
-        raise InputError(f"eps and support must be > 0, got {eps}, {support}")
     n = x.shape[0]
     dim = x.shape[1] if dim is None else int(dim)
     ptr = torch.tensor([0, n]) if vertex_ptr is None else torch.as_tensor(vertex_ptr).cpu()
+    scale = torch.as_tensor(eps, dtype=torch.float64).reshape(-1).expand(ptr.numel() - 1)
+    if not bool((scale > 0).all()) or not support > 0:
+        raise InputError(f"eps and support must be > 0, got {scale.tolist()}, {support}")
     c = torch.as_tensor(cell, dtype=x.dtype)
     if c.dim() not in (0, 1) or (c.dim() == 1 and c.shape != (n,)) or not bool((c > 0).all()):
         raise InputError(f"cell must be a positive scalar or ({n},) measures")
     xs = x.detach().cpu().numpy()
     pairs = []
-    for lo, hi in zip(ptr[:-1].tolist(), ptr[1:].tolist()):  # set-up only: one k-d tree per graph
-        tree = scipy.spatial.cKDTree(xs[lo:hi])
-        pairs.append(tree.query_pairs(eps * support, output_type="ndarray") + lo)
-    e = torch.from_numpy(np.concatenate(pairs)).long() if pairs else torch.zeros(0, 2, dtype=torch.long)
-    e = torch.sort(e, dim=1).values
+    for lo, hi, r in zip(ptr[:-1].tolist(), ptr[1:].tolist(), (scale * support).tolist()):
+        tree = scipy.spatial.cKDTree(xs[lo:hi])  # set-up only: one k-d tree per graph
+        pairs.append(tree.query_pairs(r, output_type="ndarray") + lo)
+    e = torch.sort(torch.from_numpy(np.concatenate(pairs)).long(), dim=1).values
     dist = (x.detach().cpu()[e[:, 0]] - x.detach().cpu()[e[:, 1]]).norm(dim=1)
     measure = c if c.dim() == 0 else (c[e[:, 0]] * c[e[:, 1]]).sqrt()
-    w = measure * nonlocal_weights(dist, eps, dim, support)
+    owner = torch.repeat_interleave(torch.arange(ptr.numel() - 1), ptr.diff())
+    w = measure * nonlocal_weights(dist, scale.to(x.dtype)[owner[e[:, 0]]], dim, support)
     keep = w > 0
     e, w = e[keep], w[keep]
     deg = torch.zeros(n, dtype=torch.long).index_add_(0, e.reshape(-1), torch.ones(2 * e.shape[0], dtype=torch.long))
@@ -98,9 +101,11 @@ def nonlocal_graph(points: Tensor, eps: float, cell, dim: int | None = None, sup
     return Graphs(e.to(x.device), w.to(x.device), ptr.to(x.device))
 
 
-def mesh_nonlocal_graph(meshes: Meshes, eps: float, support: float = 3.0, areas: str = "voronoi") -> Graphs:
+def mesh_nonlocal_graph(meshes: Meshes, eps, support: float = 3.0, areas: str = "voronoi") -> Graphs:
     """:func:`nonlocal_graph` of a mesh batch's vertices: Euclidean distances (the geodesic ones
-    to second order inside the support), ``d = 2`` and the vertex areas ``areas`` as cells."""
+    to second order inside the support), ``d = 2`` and the vertex areas ``areas`` as cells;
+    ``eps`` one value or ``(B,)`` per mesh."""
     check_meshes(meshes, "mesh_nonlocal_graph")
     return nonlocal_graph(meshes.verts_packed().detach(), eps, vertex_areas(meshes, areas).detach(), 2, support,
                           meshes.vertex_ptr)
+
