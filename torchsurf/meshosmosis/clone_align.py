@@ -61,14 +61,16 @@ def orient_loop(loop: torch.Tensor, pair, what: str) -> tuple[torch.Tensor, bool
     pos = {int(v): k for k, v in enumerate(loop.tolist())}
     v1, v2 = (int(p) for p in pair)
     if v1 not in pos or v2 not in pos:
-        raise InputError(f"{what} pair {pair!r}: both vertices must lie on the boundary loop")
+        raise InputError(f"{what} pair {pair!r} (ids local to the {what}, -1: outside it): both vertices must lie "
+                         "on its boundary loop")
     n = loop.numel()
     k1, k2 = pos[v1], pos[v2]
     if (k1 + 1) % n == k2:
         return loop.roll(-k1), False
     if (k2 + 1) % n == k1:
         return loop.roll(-k2), True
-    raise InputError(f"{what} pair {pair!r}: the two vertices are not adjacent on the boundary loop")
+    raise InputError(f"{what} pair {pair!r} (ids local to the {what}): the two vertices are not adjacent on its "
+                     "boundary loop")
 
 
 def default_pair(verts: torch.Tensor, faces: torch.Tensor, loop: torch.Tensor, direction=None) -> list[int]:
