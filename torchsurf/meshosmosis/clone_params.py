@@ -10,16 +10,16 @@ from dataclasses import dataclass
 
 from ..config import check_choices, check_positive, parameter_source, typed_fields
 from ..errors import InputError
+from ..osmosis.graph import GRAPH_SCHEMES
 from ..texture.param import PARAM_WEIGHTS
 from .clone_align import CENTERS
 from .clone_fields import OFFSETS
 
 BOUNDARIES = ("dirichlet", "neumann")
 GRAPH_WEIGHTS = ("uniform", "cotan", "kernel")
-SCHEMES = ("implicit", "explicit")
 PAIR_RULES = ("direction", "first")
 _OPTIONAL = {"roi_pair": list, "patch_pair": list, "sigma": float, "direction": list}
-_CHOICES = {"boundary": BOUNDARIES, "weights": GRAPH_WEIGHTS, "scheme": SCHEMES, "param_weights": PARAM_WEIGHTS,
+_CHOICES = {"boundary": BOUNDARIES, "weights": GRAPH_WEIGHTS, "scheme": GRAPH_SCHEMES, "param_weights": PARAM_WEIGHTS,
             "offset": OFFSETS, "center": CENTERS, "pairs": PAIR_RULES}
 
 
