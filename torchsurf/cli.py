@@ -1,11 +1,11 @@
 """``torchsurf`` command line: mesh info, the demo, restoration, texture transfer, segmentation,
-osmosis, mesh inpainting, folder runs.
+osmosis, mesh cloning and inpainting, folder runs.
 
 Commands: ``info`` (mesh report), ``demo`` (the built-in default job), the restoration commands
 ``denoise``, ``fill-holes`` and ``complete``, ``transfer`` (geometric texture transfer),
-``segment`` (p-spectral segmentation), the ``osmosis`` group (image osmosis), ``inpaint`` (mesh
-inpainting by osmosis on normal-controlled coordinates) and ``batch`` (a task over a folder,
-optionally under torchrun).
+``segment`` (p-spectral segmentation), the ``osmosis`` group (image osmosis), ``clone`` (mesh
+cloning by osmosis), ``inpaint`` (mesh inpainting by osmosis on normal-controlled coordinates)
+and ``batch`` (a task over a folder, optionally under torchrun).
 Bad input exits with status 2 and a single line on stderr, never a traceback.
 """
 
@@ -104,7 +104,8 @@ def _add_inpaint(sub) -> None:
 
 
 def _add_osmosis(sub) -> None:
-    group = sub.add_parser("osmosis", help="osmosis on images (thesis ch. 5-6): shadow removal, compact data")
+    group = sub.add_parser("osmosis", help="osmosis on images (thesis ch. 5-6): shadow removal, compact data; "
+                           "and on mesh vertex fields")
     actions = group.add_subparsers(dest="action", required=True)
     for name, text in (("remove-shadow", "remove a shadow given its boundary band mask"),
                        ("remove-spotlight", "remove a spot light given its boundary band mask"),
@@ -124,6 +125,21 @@ def _add_osmosis(sub) -> None:
                          "configs/osmosis-*.yaml)", "thickening=4",
                          "write parameters, steps, residuals, time and scores", "write input | mask | result side by side")
         p.set_defaults(func=_commands_of("osmosis"))
+    p = actions.add_parser("mesh-field", help="edit a vertex field of a mesh by graph osmosis (thesis 5.6): "
+                           "remove a shadow-like region, or rebuild the field from its drift")
+    p.add_argument("mesh", help="mesh file (OBJ, PLY, OFF, STL); its geometry is not changed")
+    p.add_argument("field", help=".npy array (V,) or (V, C), or a mesh file with vertex colours")
+    p.add_argument("out", help="output .npy (the edited field) or .ply (the mesh with the field as colours)")
+    p.add_argument("--shadow", metavar="ROI", help="shadowed vertices: text file of 0-based indices or a .npy "
+                   "bool mask (default: none; the field is rebuilt from its drift)")
+    p.add_argument("--band", type=int, help="rings of the drift-free band around the shadow border (default 1)")
+    p.add_argument("--init", choices=("field", "constant"), help="initial data (default: the field)")
+    p.add_argument("--weights", choices=("uniform", "cotan", "scale_umbrella", "kernel", "nonlocal"),
+                   help="mesh graph weights (default uniform; nonlocal: the Gaussian kernel graph of 5.3)")
+    _add_run_options(p, "preset name or YAML file (default: mesh-field; configs/osmosis-mesh-field.yaml)", "tau=1e4",
+                     "write parameters, steps, residuals, masses and time",
+                     "write the input and edited fields (grey) side by side")
+    p.set_defaults(func=_commands_of("osmosis"))
 
 
 def _add_restoration(sub, name: str, help_text: str, preset: str, inputs: tuple[str, ...]):
@@ -138,6 +154,18 @@ def _add_restoration(sub, name: str, help_text: str, preset: str, inputs: tuple[
                      "write a before/after render coloured by mean curvature", config_default=preset)
     p.set_defaults(func=_commands_of("restoration"), command=name)
     return p
+
+
+def _add_clone(sub) -> None:
+    p = sub.add_parser("clone", help="clone a disk patch into a region of a mesh by osmosis (thesis ch. 7, Alg. 5)")
+    p.add_argument("target", help="target mesh M1 (OBJ, PLY, STL, OFF)")
+    p.add_argument("roi", help="ROI: text file of 0-based vertex indices, or .npy bool vertex mask")
+    p.add_argument("patch", help="the patch P as a disk mesh file (OBJ, PLY, STL, OFF)")
+    p.add_argument("out", help="output mesh path")
+    _add_run_options(p, "YAML parameters (default: built-in, = configs/clone.yaml)", "boundary=neumann",
+                     "write seam gap, c, iterations, residual, counts and times",
+                     "write a target / result render coloured by mean curvature")
+    p.set_defaults(func=_commands_of("meshosmosis"))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -181,6 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     gtt.set_defaults(func=_commands_of("texture"))
     _add_segment(sub)
     _add_osmosis(sub)
+    _add_clone(sub)
     _add_inpaint(sub)
     _add_batch(sub)
     return parser
