@@ -10,6 +10,7 @@ max_steps: 200
 eps: 1.0e-3             # offset (7.15): m = min - eps * range, per NCC channel
 weights: uniform        # osmosis graph weights: uniform, cotan (clamped), scale_umbrella, kernel
 submesh_rings: 1        # r_S rings of M_S around the ROI (Dirichlet on its border); null: whole mesh
+restrict: true          # solve on M_S only; false: the same Dirichlet problem on the whole mesh (slower)
 roi_rings: 0            # grow the ROI by this many rings first
 anchor: null            # whole-mesh mode: anchor vertex (null: farthest from the ROI)
 rescale: false          # whole-mesh mode: divide the steady state by the mass bias c

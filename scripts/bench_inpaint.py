@@ -4,7 +4,9 @@ whole-mesh one (Neumann osmosis, one anchor per component, §2.4), measured in t
 For each mesh (an icosphere made in code; fandisk and the Stanford bunny from the shared data when
 present) and each damage (normal noise of 0.5 mean edge lengths, or a crushed patch, on the
 5-ring patch of a fixed vertex, ROI = patch + rim): seconds of :func:`inpaint_mesh` (best of
-``--repeat``) for the whole mesh and for ``r_S = 1`` (default) and 3, the ratio whole / sub-mesh,
+``--repeat``) for the whole mesh (Neumann, the thesis's Algorithm 6), for the sub-mesh's Dirichlet
+problem solved on the whole mesh (``whole-D1``: ``restrict: false``, the same result as ``r_S = 1``)
+and for ``r_S = 1`` (default) and 3, the ratio whole / sub-mesh,
 the ROI Hausdorff distance to the undamaged mesh before and after (and its drop), the mass bias
 ``c`` of the whole-mesh steady state (pitfall 2), and the agreement of each sub-mesh result with
 the whole-mesh one: ``max |V_sub - V_whole|`` over the ROI in mean edge lengths.
@@ -34,7 +36,8 @@ def main():
     repeat = 1 if args.quick else args.repeat
     for name, file, center in CASES[:1] if args.quick else CASES:
         if file is None:
-            mesh = Meshes(*icosphere(3 if args.quick else 5))
+            level = 3 if args.quick else 5
+            mesh, name = Meshes(*icosphere(level)), f"icosphere({level})"
         elif (data_dir() / "meshes" / file).is_file():
             mesh = Meshes.load(data_dir() / "meshes" / file)
         else:
@@ -49,10 +52,14 @@ def main():
         for kind, amplitude in DAMAGES:
             damaged, roi = damage_patch(mesh, center, 5, kind, amplitude)
             t_whole, whole = timed(damaged, roi, mesh, repeat, submesh_rings=None)
-            rows = [("whole", t_whole, whole)]
+            t_dir, full = timed(damaged, roi, mesh, repeat, submesh_rings=1, restrict=False)
+            rows = [("whole", t_whole, whole), ("whole-D1", t_dir, full)]
             for rings in (1, 3):
                 t, sub = timed(damaged, roi, mesh, repeat, submesh_rings=rings)
                 rows.append((f"r_S={rings}", t, sub))
+            same = float((rows[2][2].mesh.verts_packed() - full.mesh.verts_packed()).abs().max())
+            print(f"  {kind:6s} r_S=1 on M_S against the same Dirichlet problem on the whole mesh: max |dV| {same:.1e}, "
+                  f"{t_dir / rows[2][1]:.1f}x faster")
             for mode, t, r in rows:
                 i = r.info
                 agree = float((r.mesh.verts_packed() - whole.mesh.verts_packed())[roi].norm(dim=1).max()) / edge

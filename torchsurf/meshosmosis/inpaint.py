@@ -190,6 +190,8 @@ def inpaint_mesh(meshes: Meshes, roi, params: InpaintParams | str | dict | None 
         rim = outer_rim(mesh, region)
         fixed_rec = ~(region & ~rim)
         rows = ~fixed_rec
+        if not params.restrict:  # the same Dirichlet problem on the whole graph
+            region, rim = torch.ones_like(mask), fixed_rec
     ids = torch.nonzero(region).reshape(-1)
     local = torch.full((n,), -1, dtype=torch.long, device=v.device)
     local[ids] = torch.arange(ids.numel(), device=v.device)

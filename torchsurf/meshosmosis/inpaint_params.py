@@ -11,11 +11,11 @@ from dataclasses import dataclass
 from ..config import check_choices, check_positive, parameter_source, typed_fields
 from ..errors import InputError
 from ..ops.graphs import MESH_WEIGHTS
+from ..osmosis.graph import GRAPH_SCHEMES
 from ..restoration.holes import FAIRINGS
 
-SCHEMES = ("implicit", "explicit")
 _NULLABLE = {"submesh_rings": int, "anchor": int}
-_CHOICES = {"scheme": SCHEMES, "weights": MESH_WEIGHTS, "patch_fairing": FAIRINGS}
+_CHOICES = {"scheme": GRAPH_SCHEMES, "weights": MESH_WEIGHTS, "patch_fairing": FAIRINGS}
 
 
 @dataclass(frozen=True)
@@ -37,6 +37,9 @@ class InpaintParams:
             (sphere, fandisk and bunny damages, ``scripts/bench_inpaint.py``). With ``r_S = 1``
             the free vertices are the ROI itself, so the osmosis is the diffusion of the NCC
             with Dirichlet data on the ring around the ROI.
+        restrict: with ``submesh_rings``, solve on ``M_S`` only (default); ``False`` solves the
+            same Dirichlet problem on the whole mesh (every vertex outside ``M_S``'s interior
+            fixed), which gives the same result and is only there to measure the acceleration.
         roi_rings: grow the given ROI by this many rings first.
         anchor: full-mesh mode only: vertex id of the one anchor (``None``: per component the
             vertex farthest from the ROI, spec §2.4 [D]).
@@ -56,6 +59,7 @@ class InpaintParams:
     eps: float = 1e-3
     weights: str = "uniform"
     submesh_rings: int | None = 1
+    restrict: bool = True
     roi_rings: int = 0
     anchor: int | None = None
     rescale: bool = False
