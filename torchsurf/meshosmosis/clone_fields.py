@@ -9,12 +9,11 @@ rest. ``n_tr >= 1`` keeps Ext and Int apart, so every edge is Ext-Ext, Int-Int o
 
 from __future__ import annotations
 
-import numpy as np
-import scipy.sparse as sp
 import torch
 
 from ..errors import InputError
 from ..osmosis.drift import canonical_theta
+from ..structures.graphs import hop_distance
 from ..structures.topology import Topology
 from .clone_mix import MixedTriangulation, locate_points
 from .clone_square import SquareMap
@@ -42,16 +41,7 @@ def ring_distance(faces: torch.Tensor, n: int) -> torch.Tensor:
     """(n,) long BFS hop distance of every vertex of a disk mesh ``faces`` (F, 3) from its
     boundary (0 on the boundary)."""
     topo = Topology(faces, n)
-    e = topo.edges.cpu().numpy()
-    adj = sp.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n)).tocsr()
-    dist = np.full(n, -1, dtype=np.int64)
-    frontier = topo.is_boundary_vertex.cpu().numpy().copy()
-    r = 0
-    while frontier.any():
-        dist[frontier] = r
-        frontier = (adj @ frontier.astype(np.float64) > 0) & (dist < 0)
-        r += 1
-    return torch.from_numpy(dist)
+    return hop_distance(topo.edges, n, topo.is_boundary_vertex)
 
 
 def partition(rings: torch.Tensor, n_ext: int, n_tr: int) -> torch.Tensor:

@@ -8,12 +8,11 @@ along mesh edges. The ROI holds every corrupted vertex **including its rim**; it
 
 from __future__ import annotations
 
-import numpy as np
-import scipy.sparse
-import scipy.sparse.csgraph
 import torch
 
 from ..errors import InputError, MeshError, format_indices
+from ..structures.graphs import cut_vertices, hop_distance
+from ..structures.graphs import dilate as dilate_edges
 from ..structures.meshes import Meshes
 from ..texture.region import extract_region
 
@@ -21,33 +20,17 @@ from ..texture.region import extract_region
 def ring_distance(mesh: Meshes, seeds: torch.Tensor) -> torch.Tensor:
     """(V,) long BFS hops from the nearest vertex of ``seeds`` (V,) bool; ``-1`` where no seed
     is reachable (another component, or no seed at all)."""
-    n = mesh.verts_packed().shape[0]
-    src = torch.nonzero(seeds.cpu()).reshape(-1).numpy()
-    if src.size == 0:
-        return torch.full((n,), -1, dtype=torch.long, device=mesh.device)
-    e = mesh.topology.edges.cpu().numpy()
-    adj = scipy.sparse.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
-    d = scipy.sparse.csgraph.dijkstra(adj, directed=False, indices=src, unweighted=True, min_only=True)
-    return torch.as_tensor(np.where(np.isfinite(d), d, -1).astype(np.int64), device=mesh.device)
+    return hop_distance(mesh.topology.edges, mesh.verts_packed().shape[0], seeds)
 
 
 def dilate(mesh: Meshes, mask: torch.Tensor, rings: int) -> torch.Tensor:
     """(V,) bool: ``mask`` (V,) bool grown by ``rings >= 0`` edge rings."""
-    edges = mesh.topology.edges
-    out = mask.clone()
-    for _ in range(rings):
-        hit = out[edges].any(1)
-        out = out.index_fill(0, edges[hit].reshape(-1), True)
-    return out
+    return dilate_edges(mesh.topology.edges, mask, rings)
 
 
 def outer_rim(mesh: Meshes, region: torch.Tensor) -> torch.Tensor:
     """(V,) bool: vertices of ``region`` (V,) bool with a neighbour outside it (``∂M_S``, §2.5 [D])."""
-    e = mesh.topology.edges
-    cut = region[e[:, 0]] != region[e[:, 1]]
-    out = torch.zeros_like(region)
-    out[e[cut].reshape(-1)] = True
-    return out & region
+    return cut_vertices(mesh.topology.edges, region) & region
 
 
 def check_roi(mesh: Meshes, roi, where: str = "inpaint_mesh") -> torch.Tensor:

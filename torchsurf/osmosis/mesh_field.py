@@ -25,7 +25,7 @@ from ..config import check_choices, check_positive, parameter_source, typed_fiel
 from ..errors import InputError
 from ..ops.geometry import mean_edge_length
 from ..ops.graphs import MESH_WEIGHTS, mesh_graph
-from ..structures.graphs import Graphs
+from ..structures.graphs import Graphs, cut_vertices, dilate
 from ..structures.meshes import Meshes, check_meshes
 from .graph import GRAPH_SCHEMES, GraphOsmosisResult, evolve_graph, graph_theta
 from .nonlocal_graph import mesh_nonlocal_graph
@@ -100,15 +100,7 @@ def mesh_graph_of(meshes: Meshes, prm: MeshFieldParams) -> Graphs:
 def ring_band(graph: Graphs, region: Tensor, rings: int = 1) -> Tensor:
     """``(N,)`` bool: vertices fewer than ``rings`` hops from an endpoint of an edge joining
     ``region (N,)`` bool and its complement (``rings = 1``: those endpoints)."""
-    e = graph.edges
-    cross = region[e[:, 0]] != region[e[:, 1]]
-    band = torch.zeros_like(region)
-    band[e[cross].reshape(-1)] = True
-    for _ in range(rings - 1):
-        grow = band[e[:, 0]] | band[e[:, 1]]
-        band = band.clone()
-        band[e[grow].reshape(-1)] = True
-    return band
+    return dilate(graph.edges, cut_vertices(graph.edges, region), rings - 1)
 
 
 @dataclass

@@ -5,7 +5,8 @@ A :class:`Graphs` batch stores every undirected edge once, ``edges[e] = (i_e, j_
 ``i_e < j_e`` in packed vertex ids, and one weight ``w_e > 0`` per edge, so the thesis's
 ``1/2 sum over ordered pairs`` is ``sum_e``. Builders: :func:`grid_graph` (the square grid of
 the thesis's tables, images), :func:`knn_graph` (point sets), :func:`edge_list_graph`; mesh
-edge graphs are :func:`torchsurf.ops.mesh_graph`.
+edge graphs are :func:`torchsurf.ops.mesh_graph`. Vertex sets on an edge list: :func:`hop_distance`,
+:func:`dilate`, :func:`cut_vertices`.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -208,3 +210,36 @@ def knn_graph(points: Tensor, k: int = 8, sigma: float | None = None) -> Graphs:
     rows = torch.arange(x.shape[0], device=x.device).repeat_interleave(k)
     edges = torch.stack([rows, nbr.reshape(-1)], 1)
     return edge_list_graph(edges, torch.exp(-(dist.reshape(-1) / s) ** 2), x.shape[0], x.dtype)
+
+
+def hop_distance(edges: Tensor, n: int, seeds: Tensor) -> Tensor:
+    """``(n,)`` long BFS hops along ``edges (M, 2)`` from the nearest node of ``seeds (n,)`` bool;
+    ``-1`` where no seed is reachable (another component, or no seed)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    src = torch.nonzero(seeds.cpu()).reshape(-1).numpy()
+    if src.size == 0:
+        return torch.full((n,), -1, dtype=torch.long, device=seeds.device)
+    e = edges.cpu().numpy()
+    adj = coo_matrix((e[:, 0] * 0 + 1.0, (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+    d = dijkstra(adj, directed=False, indices=src, unweighted=True, min_only=True)
+    return torch.as_tensor(np.where(np.isfinite(d), d, -1).astype(np.int64), device=seeds.device)
+
+
+def dilate(edges: Tensor, mask: Tensor, rings: int) -> Tensor:
+    """``(n,)`` bool: ``mask (n,)`` bool grown by ``rings >= 0`` edge rings along ``edges (M, 2)``."""
+    out = mask.clone()
+    for _ in range(rings):
+        hit = out[edges].any(1)
+        out = out.index_fill(0, edges[hit].reshape(-1), True)
+    return out
+
+
+def cut_vertices(edges: Tensor, mask: Tensor) -> Tensor:
+    """``(n,)`` bool: both ends of every edge of ``edges (M, 2)`` that joins ``mask (n,)`` bool to
+    its complement (``& mask``: the mask's inner rim; ``& ~mask``: its outer ring)."""
+    cut = mask[edges[:, 0]] != mask[edges[:, 1]]
+    out = torch.zeros_like(mask)
+    out[edges[cut].reshape(-1)] = True
+    return out
