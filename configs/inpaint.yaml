@@ -14,6 +14,7 @@ restrict: true          # solve on M_S only; false: the same Dirichlet problem o
 roi_rings: 0            # grow the ROI by this many rings first
 anchor: null            # whole-mesh mode: anchor vertex (null: farthest from the ROI)
 rescale: false          # whole-mesh mode: divide the steady state by the mass bias c
+initial: faired          # repair mode: N_w from the bi-Laplacian fairing of the ROI (damaged: M = M_1, the thesis)
 patch_fairing: harmonic # holes: fairing of the coarse patch (harmonic or bilaplacian)
 keep_longest_open: false
 samples: 2000           # surface samples of the ROI Hausdorff distance (with --reference)

@@ -6,7 +6,8 @@ present) and each damage (normal noise of 0.5 mean edge lengths, or a crushed pa
 5-ring patch of a fixed vertex, ROI = patch + rim): seconds of :func:`inpaint_mesh` (best of
 ``--repeat``) for the whole mesh (Neumann, the thesis's Algorithm 6), for the sub-mesh's Dirichlet
 problem solved on the whole mesh (``whole-D1``: ``restrict: false``, the same result as ``r_S = 1``)
-and for ``r_S = 1`` (default) and 3, the ratio whole / sub-mesh,
+for ``r_S = 1`` (default) and 3, and for ``r_S = 1`` with ``M = M_1`` (``initial: damaged``, the
+thesis: the NCC operator of the damaged ROI instead of its bi-Laplacian fairing), the ratio whole / sub-mesh,
 the ROI Hausdorff distance to the undamaged mesh before and after (and its drop), the mass bias
 ``c`` of the whole-mesh steady state (pitfall 2), and the agreement of each sub-mesh result with
 the whole-mesh one: ``max |V_sub - V_whole|`` over the ROI in mean edge lengths.
@@ -57,6 +58,8 @@ def main():
             for rings in (1, 3):
                 t, sub = timed(damaged, roi, mesh, repeat, submesh_rings=rings)
                 rows.append((f"r_S={rings}", t, sub))
+            t, thesis = timed(damaged, roi, mesh, repeat, initial="damaged")
+            rows.append(("r_S=1 M1", t, thesis))
             same = float((rows[2][2].mesh.verts_packed() - full.mesh.verts_packed()).abs().max())
             print(f"  {kind:6s} r_S=1 on M_S against the same Dirichlet problem on the whole mesh: max |dV| {same:.1e}, "
                   f"{t_dir / rows[2][1]:.1f}x faster")

@@ -46,9 +46,9 @@ def bunny():
     return _shared("stanford-bunny.obj")
 
 
-def _ratio(mesh, center, kind, amplitude):
+def _ratio(mesh, center, kind, amplitude, **params):
     damaged, roi = damage_patch(mesh, center, 5, kind, amplitude)
-    result = inpaint_mesh(damaged, roi, reference=mesh)
+    result = inpaint_mesh(damaged, roi, params, reference=mesh)
     assert result.info["converged"]
     return result.info["ratio"]
 
@@ -56,20 +56,22 @@ def _ratio(mesh, center, kind, amplitude):
 # ---- acceptance 1: the ROI Hausdorff distance to the undamaged mesh drops >= 5x ----------------
 @pytest.mark.parametrize("kind,amplitude", [("noise", 0.5), ("crush", 0.3)])
 def test_repair_sphere(sphere, kind, amplitude):
-    assert _ratio(sphere, 0, kind, amplitude) >= 5  # measured 9.5 (noise), 49 (crush)
+    assert _ratio(sphere, 0, kind, amplitude) >= 5  # measured 13.4 (noise), 11.6 (crush)
+    assert _ratio(sphere, 0, kind, amplitude, initial="damaged") >= 5  # M = M_1 (thesis): 9.5, 49
 
 
 @pytest.mark.data
 @pytest.mark.parametrize("kind,amplitude", [("noise", 0.5), ("crush", 0.3)])
 def test_repair_fandisk(fandisk, kind, amplitude):
-    # a curved, crease-free site; across a crease (vertex 100) the diffused NCC round it off (ratio < 1)
-    assert _ratio(fandisk, 4708, kind, amplitude) >= 5  # measured 7.2, 7.8
+    # a curved, crease-free site; across a crease (vertex 100) the diffused NCC round it off (2.6x,
+    # 2.8x; 0.5x with M = M_1)
+    assert _ratio(fandisk, 4708, kind, amplitude) >= 5  # measured 20.4, 26.5 (M = M_1: 7.2, 7.8)
 
 
 @pytest.mark.data
-@pytest.mark.parametrize("kind,amplitude,bound", [("noise", 0.5, 4), ("crush", 0.3, 5)])
-def test_repair_bunny(bunny, kind, amplitude, bound):
-    assert _ratio(bunny, 11980, kind, amplitude) >= bound  # measured 4.6 (noise: short of 5x), 9.1
+@pytest.mark.parametrize("kind,amplitude", [("noise", 0.5), ("crush", 0.3)])
+def test_repair_bunny(bunny, kind, amplitude):
+    assert _ratio(bunny, 11980, kind, amplitude) >= 5  # measured 7.9, 11.0 (M = M_1: 4.6, 9.1)
 
 
 def test_fill_hole_improves_coarse_patch(sphere):
@@ -85,10 +87,11 @@ def test_submesh_equals_whole_mesh_dirichlet(sphere):
     damaged, roi = damage_patch(sphere, 0, 4, "noise", 0.5)
     result = inpaint_mesh(damaged, roi, InpaintParams(submesh_rings=3, tol=1e-12))
     free = result.submesh
-    ncc = normal_controlled_coordinates(damaged)
+    ncc = normal_controlled_coordinates(result.initial)
     u_ref = ncc.delta - result.offset
     g = mesh_graph(damaged)
     u = graph_steady_state(g, u_ref, inpaint_drift(u_ref, g.edges, roi), fixed=~free)
+    assert torch.equal(result.initial.verts_packed()[~roi], damaged.verts_packed()[~roi])  # only the ROI is faired
     assert torch.allclose(result.delta_star, u + result.offset, rtol=0, atol=1e-9 * u.abs().max())
     region = dilate(damaged, roi, 3)
     assert torch.equal(free, region & ~outer_rim(damaged, region))

@@ -1,6 +1,8 @@
 """Mesh inpainting by osmosis on Normal-Controlled Coordinates (thesis Algorithm 6, spec ch. 7 §2).
 
-Pipeline on one mesh ``M`` with a region of interest ``ROI`` (V,) bool:
+Pipeline on one mesh ``M`` with a region of interest ``ROI`` (V,) bool (in repair mode ``M`` is the
+input with its ROI replaced by a bi-Laplacian fairing by default, ``initial="faired"``: the
+reconstruction's ``N_w`` then comes from a smooth patch, as in hole filling, not from the damage):
 
 1. NCC of ``M``: ``delta_N = N_w V`` (:func:`~torchsurf.descriptors.normal_controlled_coordinates`);
 2. offset (7.15) ``u_R = delta_N - m``, ``m_c = min_i delta_ic - eps range_c`` (per channel, over
@@ -34,7 +36,7 @@ from ..descriptors.linear import LinearDecoder
 from ..errors import InputError
 from ..ops.graphs import mesh_graph
 from ..osmosis.drift import canonical_theta
-from ..restoration.holes import check_single_manifold, close_holes
+from ..restoration.holes import check_single_manifold, close_holes, fair
 from ..restoration.metrics import hausdorff
 from ..structures.meshes import Meshes
 from .inpaint_params import InpaintParams, load_inpaint_params
@@ -50,7 +52,10 @@ class InpaintResult:
 
     Attributes:
         mesh: the repaired mesh ``M*`` (a batch of one; with ``roi="holes"`` it has the patches).
-        source: ``M``, the mesh that was inpainted (the input, or the input with coarse patches).
+        source: the input in the output's connectivity (with ``roi="holes"``: with its coarse
+            patches); the "before" of the Hausdorff distances.
+        initial: ``M``, whose NCC the osmosis and the reconstruction use: ``source``, or with
+            ``initial="faired"`` the source with a faired ROI.
         roi: (V,) bool ROI over ``mesh``'s vertices.
         submesh: (V,) bool the vertices that were solved for (``M_S \\ ∂M_S``, or all but the
             anchors in whole-mesh mode); every other vertex equals the input's.
@@ -65,6 +70,7 @@ class InpaintResult:
 
     mesh: Meshes
     source: Meshes
+    initial: Meshes
     roi: torch.Tensor
     submesh: torch.Tensor
     delta: torch.Tensor
@@ -111,9 +117,11 @@ def inpaint_drift(u_ref: torch.Tensor, edges: torch.Tensor, roi: torch.Tensor) -
     return torch.where(roi[edges].any(1)[None], torch.zeros_like(theta), theta)
 
 
-def _prepare(meshes: Meshes, roi, params: InpaintParams) -> tuple[Meshes, torch.Tensor]:
+def _prepare(meshes: Meshes, roi, params: InpaintParams) -> tuple[Meshes, Meshes, torch.Tensor]:
+    """``(source, M, roi mask)`` (see :class:`InpaintResult`)."""
     check_single_manifold(meshes, "inpaint_mesh")
-    if isinstance(roi, str):
+    repair = not isinstance(roi, str)
+    if not repair:
         if roi != HOLES:
             raise InputError(f"inpaint_mesh: roi must be a vertex mask, vertex ids or {HOLES!r}, got {roi!r}")
         if not meshes.topology.boundary_loops:
@@ -123,7 +131,11 @@ def _prepare(meshes: Meshes, roi, params: InpaintParams) -> tuple[Meshes, torch.
     mask = check_roi(meshes, roi)
     if params.roi_rings:
         mask = check_roi(meshes, dilate(meshes, mask, params.roi_rings))
-    return meshes, mask
+    if not (repair and params.initial == "faired" and bool(mask.any())):
+        return meshes, meshes, mask
+    v = meshes.verts_packed().detach()  # the ROI rebuilt like a hole's patch
+    faired = fair(v.cpu().numpy(), meshes.faces_packed().cpu().numpy(), mask.cpu().numpy(), "bilaplacian", "cotan")
+    return meshes, meshes.with_verts(torch.from_numpy(faired).to(v)), mask
 
 
 def _evolve(sub: Meshes, u_ref: torch.Tensor, roi: torch.Tensor, fixed: torch.Tensor | None,
@@ -161,7 +173,7 @@ def inpaint_mesh(meshes: Meshes, roi, params: InpaintParams | str | dict | None 
     """
     t0 = time.perf_counter()
     params = load_inpaint_params(params)
-    mesh, mask = _prepare(meshes, roi, params)
+    source, mesh, mask = _prepare(meshes, roi, params)
     v = mesh.verts_packed()
     n = v.shape[0]
     if params.anchor is not None and not 0 <= params.anchor < n:
@@ -172,7 +184,7 @@ def inpaint_mesh(meshes: Meshes, roi, params: InpaintParams | str | dict | None 
     info = {"vertices": n, "roi_vertices": int(mask.sum())}
     if not bool(mask.any()):
         info.update(iterations=0, converged=True, residual=0.0, c=[1.0] * 3, free=0)
-        result = InpaintResult(mesh, mesh, mask, torch.zeros_like(mask), delta, delta.clone(), m, info)
+        result = InpaintResult(mesh, source, mesh, mask, torch.zeros_like(mask), delta, delta.clone(), m, info)
         return _finish(result, reference, params, t0)
     u_ref = delta - m
     if params.submesh_rings is None:
@@ -213,7 +225,7 @@ def inpaint_mesh(meshes: Meshes, roi, params: InpaintParams | str | dict | None 
     info.update(iterations=int(res.iterations[0]), converged=bool(res.converged[0]),
                 residual=float(res.residual[0]), c=c.tolist(), mass0=mass0.tolist(),
                 mass=mass.tolist(), free=int((~fixed_rec).sum()))
-    result = InpaintResult(mesh.with_verts(verts), mesh, mask, ~fixed_rec, delta, delta_star, m, info)
+    result = InpaintResult(mesh.with_verts(verts), source, mesh, mask, ~fixed_rec, delta, delta_star, m, info)
     return _finish(result, reference, params, t0)
 
 

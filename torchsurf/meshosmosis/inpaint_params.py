@@ -15,7 +15,8 @@ from ..osmosis.graph import GRAPH_SCHEMES
 from ..restoration.holes import FAIRINGS
 
 _NULLABLE = {"submesh_rings": int, "anchor": int}
-_CHOICES = {"scheme": GRAPH_SCHEMES, "weights": MESH_WEIGHTS, "patch_fairing": FAIRINGS}
+INITIALS = ("faired", "damaged")
+_CHOICES = {"initial": INITIALS, "scheme": GRAPH_SCHEMES, "weights": MESH_WEIGHTS, "patch_fairing": FAIRINGS}
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,13 @@ class InpaintParams:
         rescale: full-mesh mode only: divide the steady state by the mass bias ``c`` (the
             median of ``u*/u_R`` outside the ROI, spec pitfall 2). Not in the thesis; the
             default ``False`` keeps its (biased) steady state.
+        initial: repair mode, the geometry ``M`` whose NCC operator ``N_w`` (weights and normals)
+            rebuilds the ROI: ``"faired"`` (default) -- the ROI replaced by the bi-Laplacian
+            (cotangent) fairing of the preserved surface around it, as a hole's coarse patch;
+            ``"damaged"`` -- ``M = M_1`` as the thesis. ``N_w`` of a noisy or crushed ROI bends
+            the reconstruction (spec pitfall 8): on the bunny's noise case of
+            ``scripts/bench_inpaint.py`` the repair gains 4.6x with ``"damaged"``, 7.9x with
+            ``"faired"``; the fairing alone gains 6.0x.
         patch_fairing: fairing of the coarse patches of ``roi="holes"``
             (:func:`~torchsurf.restoration.holes.close_holes`).
         keep_longest_open: with ``roi="holes"``, leave the longest border loop open.
@@ -63,6 +71,7 @@ class InpaintParams:
     roi_rings: int = 0
     anchor: int | None = None
     rescale: bool = False
+    initial: str = "faired"
     patch_fairing: str = "harmonic"
     keep_longest_open: bool = False
     samples: int = 2000

@@ -391,7 +391,7 @@ def _operator(mesh: Meshes, fairing: str, weights: str) -> scipy.sparse.csr_matr
     return (c @ inv @ c).tocsr()  # C M^-1 C
 
 
-def _fair(verts: np.ndarray, faces: np.ndarray, free: np.ndarray, fairing: str, weights: str) -> np.ndarray:
+def fair(verts: np.ndarray, faces: np.ndarray, free: np.ndarray, fairing: str, weights: str) -> np.ndarray:
     """(V, 3) positions with the ``free`` vertices solving ``K x = 0`` for the fairing operator
     K and every other vertex fixed. Cotangent weights are taken at the uniform solution (the
     refined patch's initial positions lie on a piecewise-flat surface).
@@ -421,14 +421,14 @@ def _place(verts: np.ndarray, near: np.ndarray, faces: np.ndarray, vert_loop: np
     """Fair all patches at once on the faces ``near`` them; a loop whose bi-Laplacian fill turns
     a patch face by more than 90 degrees against its initial (flat) triangle, as when closing
     a flat sheet's border, is re-faired harmonically (a maximum principle: no overshoot)."""
-    out = _fair(verts, near, vert_loop >= 0, fairing, weights)
+    out = fair(verts, near, vert_loop >= 0, fairing, weights)
     if fairing == "bilaplacian":
         patch = face_loop >= 0
         before, after = (np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0])
                          for x in (verts[faces[patch]], out[faces[patch]]))
         turned = np.unique(face_loop[patch][(before * after).sum(1) <= 0])
         if turned.size:
-            out = _fair(out, near, np.isin(vert_loop, turned), "harmonic", weights)
+            out = fair(out, near, np.isin(vert_loop, turned), "harmonic", weights)
     return out
 
 
