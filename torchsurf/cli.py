@@ -3,7 +3,7 @@ osmosis, mesh cloning and inpainting, folder runs.
 
 Commands: ``info`` (mesh report), ``demo`` (the built-in default job), the restoration commands
 ``denoise``, ``fill-holes`` and ``complete``, ``transfer`` (geometric texture transfer),
-``segment`` (p-spectral segmentation), the ``osmosis`` group (image osmosis), ``clone`` (mesh
+``segment`` (p-spectral segmentation), the ``osmosis`` group (image osmosis, mesh vertex fields), ``clone`` (mesh
 cloning by osmosis), ``inpaint`` (mesh inpainting by osmosis on normal-controlled coordinates)
 and ``batch`` (a task over a folder, optionally under torchrun).
 Bad input exits with status 2 and a single line on stderr, never a traceback.
