@@ -27,7 +27,8 @@ print('torch', torch.__version__, 'CUDA', torch.version.cuda, torch.cuda.get_dev
 files=(tests/test_cuda.py tests/test_operators.py tests/test_curvature.py tests/test_topology.py
        tests/test_structures.py tests/test_linalg_sparse.py tests/test_linalg_krylov.py
        tests/test_linalg_direct.py tests/test_loop.py tests/test_descriptors.py tests/test_texture_transfer.py
-       tests/test_restoration.py tests/test_restoration_grad.py tests/test_spectral.py tests/test_osmosis.py)
+       tests/test_restoration.py tests/test_restoration_grad.py tests/test_spectral.py tests/test_osmosis.py
+       tests/test_osmosis_graph.py)
 per_test=()
 python3 -c "import pytest_timeout" 2>/dev/null && per_test=(--timeout 120)
 PYTHONUNBUFFERED=1 timeout 420 python3 -m pytest -q -rs -p no:cacheprovider --device cuda -k cuda \
