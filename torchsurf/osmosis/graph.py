@@ -23,6 +23,7 @@ nodes evolve by ``u_F' = A_FF u_F + A_FB g`` (mass is then not conserved). Data 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 import scipy.sparse
@@ -135,9 +136,9 @@ class GraphOsmosisScheme(Scheme):
     one loop item per graph of the batch; residual (7.14) ``||u^{k+1} - u^k||_F / ||u^k||_F``
     over the graph's nodes and channels.
 
-    IMP factors ``(I - tau A_c)_FF`` once per channel (SuperLU, minimum degree on ``A + A^T``,
-    diagonal pivots: the matrix is a column diagonally dominant M-matrix) and solves the
-    channels on threads; the solves run on the CPU (a CUDA state is copied there and back).
+    IMP factors ``(I - tau A_c)_FF`` once per graph and channel (SuperLU, COLAMD ordering, diagonal
+    pivots: the matrix is a column diagonally dominant M-matrix) and solves the active graphs'
+    systems on threads; the solves run on the CPU (a CUDA state is copied there and back).
     EXP is device-native and checks ``tau * max_i |a_ii| <= 1`` once (the operator is constant).
 
     State: ``{"u": (N, C)}`` packed over the graphs (``item_index``: ``graph.vertex_batch``).
@@ -159,16 +160,19 @@ class GraphOsmosisScheme(Scheme):
                 raise StabilityError(f"explicit graph osmosis: tau = {tau:.6g} exceeds the stability bound "
                                      f"1/max|a_ii| = {1.0 / worst:.6g}; lower tau or use scheme='implicit'")
         else:
-            self._factors = threaded(self._factor, list(range(u0.shape[1])))
+            ptr = model.graph.vertex_ptr.tolist()
+            free = model.free.cpu().numpy()
+            # free node ids of each graph; one factor per (graph, channel), only active graphs solved
+            self._nodes = [lo + np.nonzero(free[lo:hi])[0] for lo, hi in pairwise(ptr)]
+            eye = scipy.sparse.identity(model.graph.n_verts, format="csr")
+            systems = [(eye - self.tau * model.matrix(c)).tocsr() for c in range(u0.shape[1])]
+            jobs = [(b, c) for b in range(self.n_items) for c in range(u0.shape[1])]
+            factors = threaded(lambda job: lu_factor(systems[job[1]][self._nodes[job[0]]][:, self._nodes[job[0]]],
+                                                     "COLAMD") if self._nodes[job[0]].size else None, jobs)
+            self._factors = dict(zip(jobs, factors))
             # the fixed values enter the free rows as the constant source tau A_FB g
             g = u0 * model.fixed[:, None].to(u0.dtype)
             self._source = self.tau * model.apply(g) * model.free[:, None].to(u0.dtype)
-
-    def _factor(self, channel: int):
-        m = self.model
-        free = m.free.cpu().numpy()
-        S = (scipy.sparse.identity(m.graph.n_verts, format="csr") - self.tau * m.matrix(channel))[free][:, free]
-        return lu_factor(S)
 
     def item_index(self):
         return {"u": self._vb}
@@ -180,12 +184,14 @@ class GraphOsmosisScheme(Scheme):
         u, m = state["u"], self.model
         if self.scheme == "explicit":
             return {"u": u + self.tau * m.apply(u) * m.free[:, None].to(u.dtype)}
-        free = m.free
-        rhs = (u + self._source)[free].cpu().numpy()
-        cols = threaded(lambda c: self._factors[c].solve(np.ascontiguousarray(rhs[:, c])), list(range(u.shape[1])))
-        out = u.clone()
-        out[free] = torch.from_numpy(np.stack(cols, 1)).to(u)
-        return {"u": out}
+        rhs = (u + self._source).cpu().numpy()
+        jobs = [(b, c) for b in active.nonzero()[:, 0].tolist() for c in range(u.shape[1]) if self._nodes[b].size]
+        solutions = threaded(lambda job: self._factors[job].solve(np.ascontiguousarray(rhs[self._nodes[job[0]], job[1]])),
+                             jobs)
+        out = u.cpu().numpy().copy()
+        for (b, c), x in zip(jobs, solutions):
+            out[self._nodes[b], c] = x
+        return {"u": torch.from_numpy(out).to(u)}
 
     def residuals(self, state, prev):
         return relative_change(state["u"], prev["u"], self._vb, self.n_items)
