@@ -7,6 +7,13 @@ every edge), ``F = indicator of the subspace``, ``G = indicator(S_q)(g1) + G_2(g
 One iteration: the ``D``-weighted projection (t-step, ``D = I + S^T S = diag(1 + valence)``),
 Sq-GPM (g1, warm-started at the previous ``g1``), the per-edge proximal maps (g2, the
 previous ``g2`` among the candidates) and the dual ascent.
+
+Restart (a safeguard, not in the thesis): the splitting is non-convex (``S_q``), and from the
+``rho = 0`` start the early iterates can fall into a sign-flip cycle in which ``g1`` jumps to
+the antipode (``<g1+, g1> < 0``) and ``t`` never meets it (period 3 on the 258-vertex
+octahedron sphere at p = 2, beta = 5, for 6 of 8 random starts). A graph whose ``g1`` flips
+restarts from its current ``t`` (``g1 = t / ||t||_q``, ``g2 = S t``, ``rho = 0``), as from a new
+``t0``; at a converging run ``g1`` moves continuously, so a restart never fires there.
 """
 
 from __future__ import annotations
@@ -14,7 +21,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from ..loop import Scheme, State, item_norm, relative_change
+from ..loop import Scheme, State, item_norm, item_sum, relative_change
 from ..structures.graphs import Graphs
 from .pgd import q_normalize
 from .plaplacian import check_exponent, transformed_rayleigh_quotient
@@ -38,18 +45,21 @@ class ADMMScheme(Scheme):
         t0: ``(N,)`` start.
         beta: penalty; sq_alpha, sq_tol, sq_max_iter: Sq-GPM settings; prox: keyword
             arguments of :func:`~torchsurf.spectral.prox.edge_prox`.
+        restart: restart a graph whose ``g1`` flips sign (module docstring); ``False``: the
+            thesis's iteration as is.
     """
 
     main_key = "t"
 
     def __init__(self, graphs: Graphs, p: Tensor, dbasis: Tensor, t0: Tensor, beta: float = 5.0,
-                 sq_alpha: float = 1.0, sq_tol: float = 1e-12, sq_max_iter: int = 100, prox: dict | None = None):
+                 sq_alpha: float = 1.0, sq_tol: float = 1e-12, sq_max_iter: int = 100, prox: dict | None = None,
+                 restart: bool = True):
         self.graphs, self.p, self.dbasis = graphs, check_exponent(graphs, p), dbasis
         self.n_items = len(graphs)
         self.vb, self.eb = graphs.vertex_batch, graphs.edge_batch
         self.eb2 = torch.cat([self.eb, self.eb])
         self.q = self.p / (self.p - 1)
-        self.beta = beta
+        self.beta, self.restart = beta, restart
         self.sq = {"alpha": sq_alpha, "tol": sq_tol, "max_iter": sq_max_iter}
         self.prox = prox or {}
         self.sqrt_d = torch.sqrt(1 + graphs.valence().to(t0))
@@ -73,10 +83,14 @@ class ADMMScheme(Scheme):
         return torch.zeros(self.graphs.n_verts, dtype=x.dtype, device=x.device) \
             .index_add_(0, self.i, x[:m]).index_add_(0, self.j, x[m:])
 
-    def init(self) -> State:
-        t = self.t0.clone()
+    def _start(self, t: Tensor) -> State:
+        """ADMM state started at ``t`` (spec §4.6): ``g1 = t / ||t||_q``, ``g2 = S t``, ``rho = 0``."""
         g2 = self._select(t)
-        return {"t": t, "g1": t.clone(), "g2": g2, "rho1": torch.zeros_like(t), "rho2": torch.zeros_like(g2)}
+        return {"t": t.clone(), "g1": q_normalize(self.graphs, t, self.q), "g2": g2, "rho1": torch.zeros_like(t),
+                "rho2": torch.zeros_like(g2)}
+
+    def init(self) -> State:
+        return self._start(self.t0)
 
     def step(self, state: State, active: Tensor) -> State:
         b = self.beta
@@ -88,7 +102,13 @@ class ADMMScheme(Scheme):
         m = self.i.shape[0]
         z1, z2 = edge_prox(s[:m], s[m:], self.gamma, self.pe, (state["g2"][:m], state["g2"][m:]), **self.prox)
         g2 = torch.cat([z1, z2])
-        return {"t": t, "g1": g1, "g2": g2, "rho1": state["rho1"] + b * (t - g1), "rho2": state["rho2"] + b * (st - g2)}
+        new = {"t": t, "g1": g1, "g2": g2, "rho1": state["rho1"] + b * (t - g1), "rho2": state["rho2"] + b * (st - g2)}
+        if self.restart:
+            flip = item_sum(g1 * state["g1"], self.vb, self.n_items) < 0
+            if bool(flip.any()):
+                fresh = self._start(t)
+                new = {key: torch.where(flip[self.item_index()[key]], fresh[key], val) for key, val in new.items()}
+        return new
 
     def residuals(self, state: State, prev: State) -> Tensor:
         change = relative_change(state["t"], prev["t"], self.vb, self.n_items)

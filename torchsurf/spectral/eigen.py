@@ -73,7 +73,7 @@ def _scheme(graphs: Graphs, p: Tensor, basis: Tensor, dbasis: Tensor, t0: Tensor
         return PGDScheme(graphs, p, basis, t0, alpha=prm.alpha, line_search=prm.line_search,
                          precondition=prm.precondition, renormalize=prm.renormalize)
     return ADMMScheme(graphs, p, dbasis, t0, beta=prm.beta, sq_alpha=prm.sq_alpha, sq_tol=prm.sq_tol,
-                      sq_max_iter=prm.sq_max_iter)
+                      sq_max_iter=prm.sq_max_iter, restart=prm.restart)
 
 
 def p_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str | None = None,

@@ -33,6 +33,8 @@ class SpectralParams:
         precondition: M-PGD diagonal preconditioner, ``"none"`` or ``"degree"`` (not in the thesis).
         renormalize: M-PGD rescales ``t`` to ``||t||_q = 1`` every step.
         beta: M-ADMM penalty (thesis 5).
+        restart: M-ADMM restarts a graph whose ``g1`` flips to the antipode (a sign-flip cycle
+            of the non-convex splitting; not in the thesis, see :mod:`~torchsurf.spectral.admm`).
         sq_alpha, sq_tol, sq_max_iter: Sq-GPM (q-sphere projection) step and stop rule.
         p: exponent of the segmentation eigenvectors.
         k: number of segments.
@@ -53,6 +55,7 @@ class SpectralParams:
     precondition: str = "none"
     renormalize: bool = False
     beta: float = 5.0
+    restart: bool = True
     sq_alpha: float = 1.0
     sq_tol: float = 1e-12
     sq_max_iter: int = 100
