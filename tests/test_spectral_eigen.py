@@ -6,6 +6,7 @@ import torch
 from scipy.sparse.linalg import eigsh
 
 from torchsurf.errors import InputError
+from torchsurf.loop import run
 from torchsurf.spectral import (
     cat_graphs,
     edge_list_graph,
@@ -13,9 +14,12 @@ from torchsurf.spectral import (
     mesh_graph,
     p_eigenpairs,
 )
+from torchsurf.spectral.admm import ADMMScheme
 from torchsurf.spectral.eigen import random_start
 from torchsurf.spectral.examples import octahedron_sphere
+from torchsurf.spectral.plaplacian import transformed_rayleigh_quotient
 from torchsurf.structures import Meshes
+from torchsurf.structures.primitives import icosphere
 
 PGD = {"method": "pgd", "alpha": 1.0, "line_search": True, "renormalize": True}
 
@@ -81,3 +85,23 @@ def test_bad_input():
         p_eigenpairs(g, 1.5, 0)
     with pytest.raises(InputError, match="unknown spectral parameters"):
         p_eigenpairs(g, 1.5, 2, bogus=1)
+
+
+def test_admm_restart_breaks_the_sign_flip_cycle_on_a_sphere():
+    """p = 2 on the 162-vertex icosphere (lambda_2 triple): from seed 2 the plain M-ADMM falls
+    into a sign-flip cycle (g1 jumps to its antipode, R_p stays 9e-5 above lambda_2); with the
+    restart the eigenpairs match eigsh to 1e-8 with pOrth <= 1e-12."""
+    v, f = icosphere(2)
+    g = mesh_graph(Meshes([v], [f]))
+    ref = reference(g, 4)
+    sqrt_d = torch.sqrt(1 + g.valence().double())
+    dbasis = (1 / sqrt_d / (1 / sqrt_d).norm())[:, None]
+    plain = run(ADMMScheme(g, torch.tensor([2.0]), dbasis, random_start(g, 2), restart=False), max_iter=1500,
+                tol=1e-12, progress=False)
+    assert not bool(plain.converged[0])
+    assert float(transformed_rayleigh_quotient(g, plain.state["t"], 2.0)) - ref[1] > 1e-6
+    r = p_eigenpairs(g, 2.0, 4, method="admm", max_iter=1500, tol=1e-12, seed=1)  # f2 from seed 2
+    assert bool(r.converged.all())
+    assert np.abs(r.lam_rp[0].numpy() - ref).max() < 1e-8
+    assert np.abs(r.lam_ols[0].numpy() - ref).max() < 1e-8
+    assert float(r.porth.max()) < 1e-12
