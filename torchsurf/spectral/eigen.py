@@ -23,7 +23,13 @@ from .admm import ADMMScheme
 from .estimates import ols_eigenvalue, p_normalize, p_orthogonality
 from .params import SpectralParams, load_params
 from .pgd import PGDScheme
-from .plaplacian import check_exponent, p_rayleigh_quotient, psi, psi_inv
+from .plaplacian import (
+    check_exponent,
+    p_rayleigh_quotient,
+    psi,
+    psi_inv,
+    transformed_rayleigh_quotient,
+)
 from .subspace import append_orthonormal
 
 
@@ -90,6 +96,16 @@ def p_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str 
     pt = check_exponent(graphs, p)
     if prm.init == "random" or starts is not None or bool((pt == 2).all()):
         return incremental_eigenpairs(graphs, pt, k, prm, progress, starts)
+    if prm.init == "p2":
+        S = prm.n_starts
+        base = incremental_eigenpairs(graphs, 2.0, min(k + S - 1, int(graphs.num_verts_per_graph.min())), prm,
+                                      progress)
+        pv = pt[graphs.vertex_batch]
+        cands = [[psi(base.f[:, i], pv) for i in range(j, min(j + S, base.f.shape[1]))] for j in range(1, k)]
+        res = incremental_eigenpairs(graphs, pt, k, prm, progress, cands)
+        res.iterations += base.iterations[:, :k]
+        res.seconds += base.seconds[:k]
+        return res
     schedules = []
     for target in pt.tolist():
         step = prm.continuation_step if target < 2 else -prm.continuation_step  # p > 2: upwards from 2
@@ -137,7 +153,9 @@ def incremental_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | d
         params: :class:`SpectralParams`, a preset name, a mapping, a YAML file or ``None`` (defaults);
             for :func:`p_eigenpairs` keyword ``overrides`` replace single fields (``method="pgd"``).
         progress: tqdm bar per eigenvector.
-        starts: optional ``k - 1`` packed ``(N,)`` starts (default: Gaussian from ``params.seed + j``).
+        starts: optional ``k - 1`` packed ``(N,)`` starts (default: Gaussian from ``params.seed + j``);
+            an entry may be a list of candidate starts, run side by side, of which each graph
+            keeps the one of lowest ``R_p`` (its iterations are reported).
 
     Returns:
         :class:`EigenResult`.
@@ -174,18 +192,35 @@ def incremental_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | d
     for j in range(1, k):
         t0 = starts[j - 1] if starts is not None else random_start(graphs, prm.seed + j)
         tic = time.perf_counter()
-        out = run(_scheme(graphs, pt, basis, dbasis, t0.to(dtype), prm), max_iter=prm.max_iter, tol=prm.tol,
-                  progress=progress)
+        t, n_it, ok, hist = _best_of(graphs, pt, basis, dbasis, t0 if isinstance(t0, list) else [t0], prm, progress)
         seconds.append(time.perf_counter() - tic)
-        t = out.state["t"]
         F.append(p_normalize(graphs, psi_inv(t, pv), pt))
         basis = append_orthonormal(basis, t, vb, B)
         dbasis = append_orthonormal(dbasis, t / sqrt_d, vb, B)
-        iters.append(out.iterations)
-        conv.append(out.converged)
-        histories.append(out.history)
+        iters.append(n_it)
+        conv.append(ok)
+        histories.append(hist)
     return _assemble(graphs, pt, torch.stack(F, 1), torch.stack(iters, 1), torch.stack(conv, 1),
                      torch.tensor(seconds), histories)
+
+
+def _best_of(graphs: Graphs, p: Tensor, basis: Tensor, dbasis: Tensor, t0s: list[Tensor], prm: SpectralParams,
+             progress: bool) -> tuple[Tensor, Tensor, Tensor, object]:
+    """One scheme run from each of the ``S`` packed starts ``t0s`` (side by side, as ``S`` copies
+    of the union); per graph the result of lowest ``R~_p``: ``t`` ``(N,)``, its iterations and
+    convergence ``(B,)`` and the run's history."""
+    S, B, N = len(t0s), len(graphs), graphs.n_verts
+    union = graphs if S == 1 else cat_graphs([graphs] * S)
+    out = run(_scheme(union, p.repeat(S), basis.repeat(S, 1), dbasis.repeat(S, 1),
+                      torch.cat(t0s).to(graphs.dtype), prm), max_iter=prm.max_iter, tol=prm.tol, progress=progress)
+    if S == 1:
+        return out.state["t"], out.iterations, out.converged, out.history
+    t = out.state["t"].reshape(S, N)
+    R = transformed_rayleigh_quotient(union, out.state["t"], p.repeat(S)).reshape(S, B)
+    pick = R.argmin(0)
+    rows = pick[graphs.vertex_batch]
+    return (t.gather(0, rows[None])[0], out.iterations.reshape(S, B).gather(0, pick[None])[0],
+            out.converged.reshape(S, B).gather(0, pick[None])[0], out.history)
 
 
 def _assemble(graphs: Graphs, p: Tensor, F: Tensor, iterations: Tensor, converged: Tensor, seconds: Tensor,

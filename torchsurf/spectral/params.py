@@ -12,7 +12,7 @@ from ..errors import InputError
 from ..ops.graphs import MESH_WEIGHTS
 
 METHODS = ("admm", "pgd")
-INITS = ("random", "continuation")
+INITS = ("random", "continuation", "p2")
 PRECONDITIONERS = ("none", "degree")
 
 
@@ -27,7 +27,10 @@ class SpectralParams:
         seed: seed of the Gaussian starts (eigenvector ``j`` uses ``seed + j``).
         init: ``"random"`` (Gaussian starts, the thesis) or ``"continuation"`` (from ``p = 2``
             down to ``p`` in steps of ``continuation_step``, intermediate levels capped at
-            ``continuation_iter`` iterations; spec §7.6).
+            ``continuation_iter`` iterations; spec §7.6) or ``"p2"`` (eigenvector ``j`` starts from
+            ``psi_p`` of the ``p = 2`` eigenvectors ``j, ..., j + n_starts - 1`` of the same
+            scheme, the lowest ``R_p`` kept; not in the thesis).
+        n_starts: candidate starts per eigenvector with ``init = "p2"``.
         alpha: M-PGD step (the thesis hand-tunes it in ``[1e-4, 1e-1]``).
         line_search: M-PGD Armijo backtracking (off in the thesis).
         precondition: M-PGD diagonal preconditioner, ``"none"`` or ``"degree"`` (not in the thesis).
@@ -50,6 +53,7 @@ class SpectralParams:
     init: str = "random"
     continuation_step: float = 0.1
     continuation_iter: int = 300
+    n_starts: int = 2
     alpha: float = 0.05
     line_search: bool = False
     precondition: str = "none"
@@ -74,7 +78,7 @@ class SpectralParams:
             raise InputError(f"spectral parameter tol must be >= 0, got {self.tol}")
         if not self.p > 1:
             raise InputError(f"spectral parameter p must be > 1, got {self.p}")
-        for name in ("max_iter", "continuation_iter", "sq_max_iter", "k", "kmeans_restarts", "kmeans_iter"):
+        for name in ("max_iter", "continuation_iter", "n_starts", "sq_max_iter", "k", "kmeans_restarts", "kmeans_iter"):
             if getattr(self, name) < 1:
                 raise InputError(f"spectral parameter {name} must be >= 1, got {getattr(self, name)}")
         if self.k < 2:
