@@ -6,15 +6,18 @@
   vertices, 616 edges; its ``D - W`` eigenvalues truncated to 4 decimals are the thesis's row.
   Also on the 258-vertex octahedron sphere (unit weights).
 * Example 2 (Tables 4.1, 4.2): p in {1.8, 1.5, 1.2} on the square (f2-f4) and on the sphere
-  (f2, f6, f8), both methods, all p in one batch. Starts: continuation in p from p = 2 (spec
-  §7.6; the thesis's random starts are not given, and random starts stall at small p); the
+  (f2, f6, f8), both methods, all p in one batch. Starts (not in the thesis, whose random starts
+  are not given; random starts stall at small p): ``--init p2`` (default) starts eigenvector j
+  from psi_p of the p = 2 eigenvectors j and j+1 and keeps the lower R_p (at p = 1.8 the
+  continuation's f3 is another critical point, 0.15593 against the thesis's 0.152901, which
+  the p = 2 f3 start reaches); ``--init continuation`` steps p down from 2 (spec §7.6); the
   thesis's sphere mesh is unknown (ours: the octahedron sphere, same vertex count), so Table
   4.2 is a trend comparison.
 
 Prints lambda_OLS, lambda_Rp, RMSR, pOrth (at ||f||_p = 1) and iterations beside the thesis, and
 (``--only 3``) the iterations each method needs for f2 to reach a given RMSR from one start.
 Usage: ``python scripts/reproduce_tables4.py [--quick] [--threads N] [--only 1|41|42|3] [--iters N]
-[--level_iters N] [--step DP] [--methods pgd,admm]``.
+[--level_iters N] [--step DP] [--methods pgd,admm] [--init p2|continuation] [--n_starts S]``.
 """
 
 from __future__ import annotations
@@ -109,17 +112,18 @@ def example1(name: str, graphs, iters: int, betas: tuple[float, ...]) -> None:
 
 
 def example2(name: str, graphs, columns: tuple[int, ...], table: dict, iters: int, level_iters: int, step: float,
-             methods: tuple[str, ...]) -> dict:
+             methods: tuple[str, ...], init: str = "p2", n_starts: int = 2) -> dict:
     ps = torch.tensor(sorted(table, reverse=True), dtype=torch.float64)
     K = max(columns) + 1
     out = {}
-    print(f"\n== Example 2, {name}: eigenvectors f{', f'.join(str(c + 1) for c in columns)}, p in {ps.tolist()}")
+    print(f"\n== Example 2, {name}: eigenvectors f{', f'.join(str(c + 1) for c in columns)}, p in {ps.tolist()}, "
+          f"init {init}" + (f" ({n_starts} starts per eigenvector)" if init == "p2" else ""))
     for label, kw in (("M-PGD", PGD), ("M-ADMM", ADMM)):
         if kw["method"] not in methods:
             continue
         tic = time.perf_counter()
-        r = p_eigenpairs(graphs.repeat(len(ps)), ps, K, init="continuation", continuation_iter=level_iters,
-                         continuation_step=step, max_iter=iters, tol=1e-12, **kw)
+        r = p_eigenpairs(graphs.repeat(len(ps)), ps, K, init=init, continuation_iter=level_iters,
+                         continuation_step=step, n_starts=n_starts, max_iter=iters, tol=1e-12, **kw)
         out[label] = r
         print(f"-- {label}: {time.perf_counter() - tic:.1f} s (all p together)")
         off = 0 if label == "M-PGD" else 3
@@ -179,7 +183,9 @@ def main() -> None:
                       iters=(int, 5000, "Example 2: iterations at the final p"),
                       level_iters=(int, 400, "Example 2: iterations per intermediate p of the continuation"),
                       step=(float, 0.1, "Example 2: continuation step in p"),
-                      methods=(str, "pgd,admm", "Example 2: comma list of methods"))
+                      methods=(str, "pgd,admm", "Example 2: comma list of methods"),
+                      init=(str, "p2", "Example 2 starts: p2 (from the p = 2 eigenvectors) or continuation"),
+                      n_starts=(int, 2, "Example 2, init p2: candidate starts per eigenvector"))
     square = grid_graph(15, diagonal="parallel")
     v, f = octahedron_sphere(3)
     sphere = mesh_graph(Meshes([v], [f]))
@@ -190,7 +196,8 @@ def main() -> None:
         example1("square", square, p2_iters, (5.0,))
         example1("sphere", sphere, p2_iters, (5.0, 1.0))
     if args.only in (0, 41):
-        r = example2("square (Table 4.1)", square, (1, 2, 3), TABLE41, iters, level, args.step, methods)
+        r = example2("square (Table 4.1)", square, (1, 2, 3), TABLE41, iters, level, args.step, methods, args.init,
+                     args.n_starts)
         if "M-ADMM" in r:
             for b, p in enumerate(sorted(TABLE41, reverse=True)):
                 lam = r["M-ADMM"].lam_rp[b, 1:].tolist()
@@ -201,7 +208,8 @@ def main() -> None:
     if args.only in (0, 3):
         iterations_to_rmsr(square, ((1.8, 1e-6), (1.5, 1e-3), (1.2, 1e-2)), 500 if args.quick else 20000)
     if args.only in (0, 42):
-        example2("sphere (Table 4.2)", sphere, (1, 5, 7), TABLE42, iters, level, args.step, methods)
+        example2("sphere (Table 4.2)", sphere, (1, 5, 7), TABLE42, iters, level, args.step, methods, args.init,
+                 args.n_starts)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ from torchsurf.spectral import (
     p_eigenpairs,
 )
 from torchsurf.spectral.admm import ADMMScheme
-from torchsurf.spectral.eigen import random_start
+from torchsurf.spectral.eigen import incremental_eigenpairs, random_start
 from torchsurf.spectral.examples import octahedron_sphere
 from torchsurf.spectral.plaplacian import transformed_rayleigh_quotient
 from torchsurf.structures import Meshes
@@ -105,3 +105,22 @@ def test_admm_restart_breaks_the_sign_flip_cycle_on_a_sphere():
     assert np.abs(r.lam_rp[0].numpy() - ref).max() < 1e-8
     assert np.abs(r.lam_ols[0].numpy() - ref).max() < 1e-8
     assert float(r.porth.max()) < 1e-12
+
+
+def test_candidate_starts_keep_the_lowest_rayleigh_quotient_per_graph():
+    """A list of starts runs side by side; each graph keeps the candidate of lowest R_p, exactly
+    the result of running that start alone."""
+    a, b = grid_graph(5, 6, diagonal="parallel"), small_sphere()
+    union = cat_graphs([a, b])
+    cands = [torch.cat([random_start(a, 10 + s), random_start(b, 20 + s)]) for s in range(3)]
+    kw = {**PGD, "max_iter": 60, "tol": 1e-9}
+    both = incremental_eigenpairs(union, 1.6, 2, kw, starts=[cands])
+    alone = [incremental_eigenpairs(union, 1.6, 2, kw, starts=[c]) for c in cands]
+    lam = torch.stack([r.lam_rp[:, 1] for r in alone])  # (S, B)
+    assert lam.min(0).values.tolist() != lam.max(0).values.tolist()  # the starts do differ
+    pick = lam.argmin(0)
+    ptr = union.vertex_ptr.tolist()
+    for g in range(2):
+        ref = alone[int(pick[g])]
+        torch.testing.assert_close(both.f[ptr[g]:ptr[g + 1]], ref.f[ptr[g]:ptr[g + 1]], rtol=0, atol=1e-12)
+        assert int(both.iterations[g, 1]) == int(ref.iterations[g, 1])
