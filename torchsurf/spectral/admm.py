@@ -14,6 +14,14 @@ the antipode (``<g1+, g1> < 0``) and ``t`` never meets it (period 3 on the 258-v
 octahedron sphere at p = 2, beta = 5, for 6 of 8 random starts). A graph whose ``g1`` flips
 restarts from its current ``t`` (``g1 = t / ||t||_q``, ``g2 = S t``, ``rho = 0``), as from a new
 ``t0``; at a converging run ``g1`` moves continuously, so a restart never fires there.
+
+Known limit (of the thesis's splitting, not of the sub-solvers): for ``p`` in (1.5, 2)
+(``r = 1/(p-1)`` in (1, 2)) an eigenvector with exact zeros (a nodal line through vertices, as
+for the symmetric f2 of the square grid) is not a fixed point. Near ``z = 0`` an edge copy sees
+``H_p`` like ``-c psi_r(z)``, concave with unbounded curvature on one side, so the exact prox
+moves the copy off 0 by about ``(c r / beta)^(1/(2-r))`` whatever ``rho`` is. The iterates then
+cycle close to the eigenvector (square, p = 1.8, beta = 5: RMSR 4e-6 to 3e-5 with a period of
+30 iterations). A larger ``beta`` shrinks the cycle but slows the approach in proportion.
 """
 
 from __future__ import annotations
