@@ -20,8 +20,8 @@ Known limit (of the thesis's splitting, not of the sub-solvers): for ``p`` in (1
 for the symmetric f2 of the square grid) is not a fixed point. Near ``z = 0`` an edge copy sees
 ``H_p`` like ``-c psi_r(z)``, concave with unbounded curvature on one side, so the exact prox
 moves the copy off 0 by about ``(c r / beta)^(1/(2-r))`` whatever ``rho`` is. The iterates then
-cycle close to the eigenvector (square, p = 1.8, beta = 5: RMSR 4e-6 to 3e-5 with a period of
-30 iterations). A larger ``beta`` shrinks the cycle but slows the approach in proportion.
+cycle close to the eigenvector (square, p = 1.8, beta = 5: RMSR periodically between 4e-6 and 3e-5, repeating
+every 30 iterations). A larger ``beta`` shrinks the cycle but slows the approach in proportion.
 """
 
 from __future__ import annotations
