@@ -114,9 +114,11 @@ def p_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str 
             levels.append(round(levels[-1] - step, 12))
         schedules.append(levels + [target])
     order = sorted({lv for sch in schedules for lv in sch}, key=lambda lv: abs(lv - 2))
+    S = prm.n_starts
+    K = min(k + S - 1, int(graphs.num_verts_per_graph.min())) if S > 1 else k  # spare columns feed the candidates
     F = [None] * len(graphs)
-    its = torch.zeros(len(graphs), k, dtype=torch.long)
-    secs = torch.zeros(k, dtype=graphs.dtype)
+    its = torch.zeros(len(graphs), K, dtype=torch.long)
+    secs = torch.zeros(K, dtype=graphs.dtype)
     final: dict[int, tuple[EigenResult, int]] = {}
     for level in order:
         for final_level in (True, False):  # a graph's last level runs up to max_iter, earlier ones are capped
@@ -124,10 +126,11 @@ def p_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str 
             if not items:
                 continue
             sub = cat_graphs([graphs[b] for b in items])
-            begin = None if F[items[0]] is None else [torch.cat([psi(F[b][:, j], level) for b in items])
-                                                      for j in range(1, k)]
+            begin = None if F[items[0]] is None else [
+                [torch.cat([psi(F[b][:, i], level) for b in items]) for i in range(j, min(j + S, K))]
+                for j in range(1, K)]
             cap = prm.max_iter if final_level else min(prm.max_iter, prm.continuation_iter)
-            res = incremental_eigenpairs(sub, level, k, prm.replace(max_iter=cap), progress, begin)
+            res = incremental_eigenpairs(sub, level, K, prm.replace(max_iter=cap), progress, begin)
             sub_ptr = sub.vertex_ptr.tolist()
             for i, b in enumerate(items):
                 F[b] = res.f[sub_ptr[i]:sub_ptr[i + 1]]
@@ -135,9 +138,9 @@ def p_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str 
                 if final_level:
                     final[b] = (res, i)
             secs += res.seconds
-    return _assemble(graphs, pt, torch.cat([F[b] for b in range(len(graphs))]), its,
-                     torch.stack([final[b][0].converged[final[b][1]] for b in range(len(graphs))]), secs,
-                     [h for b in range(len(graphs)) for h in final[b][0].histories])
+    return _assemble(graphs, pt, torch.cat([F[b][:, :k] for b in range(len(graphs))]), its[:, :k],
+                     torch.stack([final[b][0].converged[final[b][1], :k] for b in range(len(graphs))]), secs[:k],
+                     [h for b in range(len(graphs)) for h in final[b][0].histories[:k - 1]])
 
 
 def incremental_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str | None = None,

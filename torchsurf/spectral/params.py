@@ -28,9 +28,11 @@ class SpectralParams:
         init: ``"random"`` (Gaussian starts, the thesis) or ``"continuation"`` (from ``p = 2``
             down to ``p`` in steps of ``continuation_step``, intermediate levels capped at
             ``continuation_iter`` iterations; spec §7.6) or ``"p2"`` (eigenvector ``j`` starts from
-            ``psi_p`` of the ``p = 2`` eigenvectors ``j, ..., j + n_starts - 1`` of the same
-            scheme, the lowest ``R_p`` kept; not in the thesis).
-        n_starts: candidate starts per eigenvector with ``init = "p2"``.
+            ``psi_p`` of the ``p = 2`` eigenvectors of the same scheme; not in the thesis).
+        n_starts: with ``"p2"`` or ``"continuation"``, eigenvector ``j`` runs from the ``n_starts``
+            starts ``psi_p(f_j), ..., psi_p(f_{j+n_starts-1})`` of the previous level (``p = 2``
+            for ``"p2"``) side by side and keeps the lowest ``R_p`` (not in the thesis; the
+            incremental problem (4.29) has several local minimisers).
         alpha: M-PGD step (the thesis hand-tunes it in ``[1e-4, 1e-1]``).
         line_search: M-PGD Armijo backtracking (off in the thesis).
         precondition: M-PGD diagonal preconditioner, ``"none"`` or ``"degree"`` (not in the thesis).
@@ -53,7 +55,7 @@ class SpectralParams:
     init: str = "random"
     continuation_step: float = 0.1
     continuation_iter: int = 300
-    n_starts: int = 2
+    n_starts: int = 1
     alpha: float = 0.05
     line_search: bool = False
     precondition: str = "none"
