@@ -206,7 +206,8 @@ def main() -> None:
                       + (f" (f2 vs the spec's corrected 0.129296: {abs(lam[0] / 0.129296 - 1):.3%})"
                          if math.isclose(p, 1.5) else ""))
     if args.only in (0, 3):
-        iterations_to_rmsr(square, ((1.8, 1e-6), (1.5, 1e-3), (1.2, 1e-2)), 500 if args.quick else 20000)
+        iterations_to_rmsr(square, ((1.8, 1e-5), (1.8, 1e-6), (1.5, 1e-3), (1.2, 1e-2)),
+                           500 if args.quick else 20000)
     if args.only in (0, 42):
         example2("sphere (Table 4.2)", sphere, (1, 5, 7), TABLE42, iters, level, args.step, methods, args.init,
                  args.n_starts)
