@@ -6,6 +6,7 @@ import torch
 from scipy.sparse.linalg import eigsh
 
 from torchsurf.errors import InputError
+from torchsurf.loop import run
 from torchsurf.spectral import (
     cat_graphs,
     edge_list_graph,
@@ -13,9 +14,12 @@ from torchsurf.spectral import (
     mesh_graph,
     p_eigenpairs,
 )
-from torchsurf.spectral.eigen import random_start
+from torchsurf.spectral.admm import ADMMScheme
+from torchsurf.spectral.eigen import incremental_eigenpairs, random_start
 from torchsurf.spectral.examples import octahedron_sphere
+from torchsurf.spectral.plaplacian import transformed_rayleigh_quotient
 from torchsurf.structures import Meshes
+from torchsurf.structures.primitives import icosphere
 
 PGD = {"method": "pgd", "alpha": 1.0, "line_search": True, "renormalize": True}
 
@@ -81,3 +85,42 @@ def test_bad_input():
         p_eigenpairs(g, 1.5, 0)
     with pytest.raises(InputError, match="unknown spectral parameters"):
         p_eigenpairs(g, 1.5, 2, bogus=1)
+
+
+def test_admm_restart_breaks_the_sign_flip_cycle_on_a_sphere():
+    """p = 2 on the 162-vertex icosphere (lambda_2 triple): from seed 2 the plain M-ADMM falls
+    into a sign-flip cycle (g1 jumps to its antipode, R_p stays 9e-5 above lambda_2); with the
+    restart the eigenpairs match eigsh to 1e-8 with pOrth <= 1e-12."""
+    v, f = icosphere(2)
+    g = mesh_graph(Meshes([v], [f]))
+    ref = reference(g, 4)
+    sqrt_d = torch.sqrt(1 + g.valence().double())
+    dbasis = (1 / sqrt_d / (1 / sqrt_d).norm())[:, None]
+    plain = run(ADMMScheme(g, torch.tensor([2.0]), dbasis, random_start(g, 2), restart=False), max_iter=1500,
+                tol=1e-12, progress=False)
+    assert not bool(plain.converged[0])
+    assert float(transformed_rayleigh_quotient(g, plain.state["t"], 2.0)) - ref[1] > 1e-6
+    r = p_eigenpairs(g, 2.0, 4, method="admm", max_iter=1500, tol=1e-12, seed=1)  # f2 from seed 2
+    assert bool(r.converged.all())
+    assert np.abs(r.lam_rp[0].numpy() - ref).max() < 1e-8
+    assert np.abs(r.lam_ols[0].numpy() - ref).max() < 1e-8
+    assert float(r.porth.max()) < 1e-12
+
+
+def test_candidate_starts_keep_the_lowest_rayleigh_quotient_per_graph():
+    """A list of starts runs side by side; each graph keeps the candidate of lowest R_p, exactly
+    the result of running that start alone."""
+    a, b = grid_graph(5, 6, diagonal="parallel"), small_sphere()
+    union = cat_graphs([a, b])
+    cands = [torch.cat([random_start(a, 10 + s), random_start(b, 20 + s)]) for s in range(3)]
+    kw = {**PGD, "max_iter": 60, "tol": 1e-9}
+    both = incremental_eigenpairs(union, 1.6, 2, kw, starts=[cands])
+    alone = [incremental_eigenpairs(union, 1.6, 2, kw, starts=[c]) for c in cands]
+    lam = torch.stack([r.lam_rp[:, 1] for r in alone])  # (S, B)
+    assert lam.min(0).values.tolist() != lam.max(0).values.tolist()  # the starts do differ
+    pick = lam.argmin(0)
+    ptr = union.vertex_ptr.tolist()
+    for g in range(2):
+        ref = alone[int(pick[g])]
+        torch.testing.assert_close(both.f[ptr[g]:ptr[g + 1]], ref.f[ptr[g]:ptr[g + 1]], rtol=0, atol=1e-12)
+        assert int(both.iterations[g, 1]) == int(ref.iterations[g, 1])

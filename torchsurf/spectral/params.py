@@ -12,7 +12,7 @@ from ..errors import InputError
 from ..ops.graphs import MESH_WEIGHTS
 
 METHODS = ("admm", "pgd")
-INITS = ("random", "continuation")
+INITS = ("random", "continuation", "p2")
 PRECONDITIONERS = ("none", "degree")
 
 
@@ -27,12 +27,19 @@ class SpectralParams:
         seed: seed of the Gaussian starts (eigenvector ``j`` uses ``seed + j``).
         init: ``"random"`` (Gaussian starts, the thesis) or ``"continuation"`` (from ``p = 2``
             down to ``p`` in steps of ``continuation_step``, intermediate levels capped at
-            ``continuation_iter`` iterations; spec §7.6).
+            ``continuation_iter`` iterations; spec §7.6) or ``"p2"`` (eigenvector ``j`` starts from
+            ``psi_p`` of the ``p = 2`` eigenvectors of the same scheme; not in the thesis).
+        n_starts: with ``"p2"`` or ``"continuation"``, eigenvector ``j`` runs from the ``n_starts``
+            starts ``psi_p(f_j), ..., psi_p(f_{j+n_starts-1})`` of the previous level (``p = 2``
+            for ``"p2"``) side by side and keeps the lowest ``R_p`` (not in the thesis; the
+            incremental problem (4.29) has several local minimisers).
         alpha: M-PGD step (the thesis hand-tunes it in ``[1e-4, 1e-1]``).
         line_search: M-PGD Armijo backtracking (off in the thesis).
         precondition: M-PGD diagonal preconditioner, ``"none"`` or ``"degree"`` (not in the thesis).
         renormalize: M-PGD rescales ``t`` to ``||t||_q = 1`` every step.
         beta: M-ADMM penalty (thesis 5).
+        restart: M-ADMM restarts a graph whose ``g1`` flips to the antipode (a sign-flip cycle
+            of the non-convex splitting; not in the thesis, see :mod:`~torchsurf.spectral.admm`).
         sq_alpha, sq_tol, sq_max_iter: Sq-GPM (q-sphere projection) step and stop rule.
         p: exponent of the segmentation eigenvectors.
         k: number of segments.
@@ -48,11 +55,13 @@ class SpectralParams:
     init: str = "random"
     continuation_step: float = 0.1
     continuation_iter: int = 300
+    n_starts: int = 1
     alpha: float = 0.05
     line_search: bool = False
     precondition: str = "none"
     renormalize: bool = False
     beta: float = 5.0
+    restart: bool = True
     sq_alpha: float = 1.0
     sq_tol: float = 1e-12
     sq_max_iter: int = 100
@@ -71,7 +80,7 @@ class SpectralParams:
             raise InputError(f"spectral parameter tol must be >= 0, got {self.tol}")
         if not self.p > 1:
             raise InputError(f"spectral parameter p must be > 1, got {self.p}")
-        for name in ("max_iter", "continuation_iter", "sq_max_iter", "k", "kmeans_restarts", "kmeans_iter"):
+        for name in ("max_iter", "continuation_iter", "n_starts", "sq_max_iter", "k", "kmeans_restarts", "kmeans_iter"):
             if getattr(self, name) < 1:
                 raise InputError(f"spectral parameter {name} must be >= 1, got {getattr(self, name)}")
         if self.k < 2:
