@@ -89,6 +89,15 @@ def typed_fields(cls, values, where: str, what: str, kinds: Mapping | None = Non
     return out
 
 
+def load_dataclass(cls, source, overrides, what: str, presets: Mapping | None = None, kinds: Mapping | None = None,
+                   nullable=()):
+    """An instance of the parameter dataclass ``cls`` from ``source`` (``None``: the defaults; a
+    preset name, a mapping, an instance or a YAML path, see :func:`parameter_source`), then
+    ``overrides``; keys and types checked by :func:`typed_fields`, values by ``cls`` itself."""
+    base, where = ({}, "defaults") if source is None else parameter_source(source, cls, what, presets)
+    return cls(**typed_fields(cls, {**base, **dict(overrides or {})}, where, what, kinds, nullable))
+
+
 def check_choices(params, choices: Mapping, what: str) -> None:
     """Raise :class:`InputError` unless every field ``name`` of ``params`` is in ``choices[name]``."""
     for name, allowed in choices.items():

@@ -43,7 +43,7 @@ from .clone_fields import (
     ring_distance,
 )
 from .clone_mix import mixed_triangulation
-from .clone_params import CloneParams, from_mapping
+from .clone_params import CloneParams, load_clone_params
 from .clone_square import square_map
 from .clone_stitch import stitch
 
@@ -221,4 +221,4 @@ def clone_mesh(target: Meshes, roi, source: Meshes, patch=None, *, progress: boo
         InputError: bad parameters (``n_tr = 0``), no Int nodes, ``offset="none"`` on
             non-positive coordinates.
     """
-    return run_clone(target, roi, source, patch, from_mapping(options, "clone_mesh()"), progress)
+    return run_clone(target, roi, source, patch, load_clone_params(options), progress)

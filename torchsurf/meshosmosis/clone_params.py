@@ -3,12 +3,11 @@
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from ..config import check_choices, check_positive, parameter_source, typed_fields
+from ..config import check_choices, check_positive, load_dataclass
 from ..errors import InputError
 from ..osmosis.graph import GRAPH_SCHEMES
 from ..texture.param import PARAM_WEIGHTS
@@ -96,17 +95,11 @@ class CloneParams:
 
     def replace(self, **changes) -> CloneParams:
         """A validated copy with ``changes`` applied."""
-        return from_mapping({**dataclasses.asdict(self), **changes}, "replace()")
-
-
-def from_mapping(values: Mapping, where: str) -> CloneParams:
-    """:class:`CloneParams` from a flat dict, naming ``where`` in errors."""
-    return CloneParams(**typed_fields(CloneParams, values, where, "clone", _OPTIONAL, nullable=set(_OPTIONAL)))
+        return load_clone_params(self, changes)
 
 
 def load_clone_params(source: str | os.PathLike | Mapping | CloneParams | None = None,
                       overrides: Mapping | None = None) -> CloneParams:
     """Parameters from a YAML file, a mapping or a params object (``None``: the defaults), then
     ``overrides``."""
-    base, where = ({}, "defaults") if source is None else parameter_source(source, CloneParams, "clone")
-    return from_mapping({**base, **(overrides or {})}, where)
+    return load_dataclass(CloneParams, source, overrides, "clone", kinds=_OPTIONAL, nullable=set(_OPTIONAL))

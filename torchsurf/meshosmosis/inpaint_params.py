@@ -3,12 +3,11 @@
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from ..config import check_choices, check_positive, parameter_source, typed_fields
+from ..config import check_choices, check_positive, load_dataclass
 from ..errors import InputError
 from ..ops.graphs import MESH_WEIGHTS
 from ..osmosis.graph import GRAPH_SCHEMES
@@ -92,17 +91,11 @@ class InpaintParams:
 
     def replace(self, **changes) -> InpaintParams:
         """A validated copy with ``changes`` applied (unknown names raise :class:`InputError`)."""
-        return from_mapping({**dataclasses.asdict(self), **changes}, "replace()")
-
-
-def from_mapping(values: Mapping, where: str) -> InpaintParams:
-    """:class:`InpaintParams` from a flat dict, naming ``where`` in errors."""
-    return InpaintParams(**typed_fields(InpaintParams, values, where, "inpaint", _NULLABLE, nullable=set(_NULLABLE)))
+        return load_inpaint_params(self, changes)
 
 
 def load_inpaint_params(source: str | os.PathLike | Mapping | InpaintParams | None = None,
                         overrides: Mapping | None = None) -> InpaintParams:
     """Parameters from a YAML file, a mapping or a params object (``None``: the defaults), then
     ``overrides``."""
-    base, where = ({}, "defaults") if source is None else parameter_source(source, InpaintParams, "inpaint")
-    return from_mapping({**base, **dict(overrides or {})}, where)
+    return load_dataclass(InpaintParams, source, overrides, "inpaint", kinds=_NULLABLE, nullable=set(_NULLABLE))

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from ..config import check_choices, check_positive, parameter_source, typed_fields
+from ..config import check_choices, check_positive, load_dataclass
 from ..errors import InputError
 from ..ops.geometry import mean_edge_length
 from ..ops.graphs import MESH_WEIGHTS, mesh_graph
@@ -73,19 +73,17 @@ class MeshFieldParams:
 
     def replace(self, **changes) -> MeshFieldParams:
         """A copy with ``changes`` applied (validated)."""
-        return load_mesh_field_params({**dataclasses.asdict(self), **changes})
+        return load_mesh_field_params(self, changes)
 
 
-#: ``configs/osmosis-mesh-field.yaml`` holds the same values.
+#: named presets (``None`` gives the defaults, which ``configs/osmosis-mesh-field.yaml`` holds).
 PRESETS: dict[str, dict] = {"mesh-field": {}}
 
 
 def load_mesh_field_params(source: str | os.PathLike | Mapping | MeshFieldParams | None = None,
                            overrides: Mapping | None = None) -> MeshFieldParams:
     """Parameters from a preset name, a YAML file, a mapping or a params object, then ``overrides``."""
-    base, where = parameter_source("mesh-field" if source is None else source, MeshFieldParams, "mesh-field",
-                                   PRESETS)
-    return MeshFieldParams(**typed_fields(MeshFieldParams, {**base, **(overrides or {})}, where, "mesh-field"))
+    return load_dataclass(MeshFieldParams, source, overrides, "mesh-field", PRESETS)
 
 
 def mesh_graph_of(meshes: Meshes, prm: MeshFieldParams) -> Graphs:
