@@ -7,7 +7,10 @@ Layers: :mod:`.images` (positive float64 batches, offset, I/O), :mod:`.flux` (th
 operator shared by grids and graphs), :mod:`.grid` (the image grid as edges, central
 differences), :mod:`.drift`, :mod:`.masks` (thickening), :mod:`.linear` / :mod:`.nonlinear`
 (models), :mod:`.schemes` (loop schemes), :mod:`.params`, :mod:`.evolve` (data in [0, 1] to a
-result), the applications :mod:`.shadow` and :mod:`.compact`, :mod:`.ssim`, :mod:`.commands` (CLI).
+result), the applications :mod:`.shadow` and :mod:`.compact`, :mod:`.ssim`, :mod:`.commands` (CLI);
+on graphs: :mod:`.graph` (operator, EXP / IMP scheme, Dirichlet nodes, steady state),
+:mod:`.nonlocal_graph` (kernel graphs), :mod:`.mesh_field` and :mod:`.mesh_field_commands`
+(vertex-field editing, ``osmosis mesh-field``).
 """
 
 from .compact import canny_edges, compact_representation
