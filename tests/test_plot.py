@@ -183,3 +183,18 @@ def test_plot_convergence_from_run_result_and_errors(tmp_path):
     # an empty history still gives a (labelled) figure
     empty = run(Halving(), max_iter=0, progress=False)
     assert png_size(plot_convergence(empty, tmp_path / "empty.png", size=(300, 200))) == (300, 200)
+
+
+def test_view_facing_looks_down_the_region_normal():
+    from torchsurf.plot import view_facing
+    from torchsurf.structures import Meshes, icosphere
+
+    mesh = Meshes(*icosphere(2))
+    v = mesh.verts_packed()
+    for direction, expected in (((0.0, 0.0, 1.0), (90.0, None)), ((1.0, 0.0, 0.0), (0.0, 0.0)),
+                                ((0.0, -1.0, 0.0), (0.0, -90.0))):
+        cap = (v @ v.new_tensor(direction)) > 0.8
+        elev, azim = view_facing(mesh, cap)
+        assert abs(elev - expected[0]) < 1.0
+        assert expected[1] is None or abs(azim - expected[1]) < 1.0
+    assert view_facing(mesh, torch.zeros(v.shape[0], dtype=torch.bool)) == (25.0, -60.0)

@@ -14,7 +14,6 @@ Every output path is checked before any work and written atomically at the end.
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import torch
@@ -58,10 +57,7 @@ def run_command(args) -> None:
 
 def render(target: Meshes, roi: torch.Tensor, result: CloneResult, path: str | Path, overwrite: bool) -> None:
     """Target and result side by side, coloured by mean curvature, seen along the ROI's normal."""
-    from ..ops import vertex_normals
-    from ..plot import render_mean_curvature
+    from ..plot import render_mean_curvature, view_facing
 
-    n = vertex_normals(target.verts_packed(), target.faces_packed())[roi.to(target.device)].sum(0)
-    n = n / n.norm().clamp(min=1e-300)
-    view = (math.degrees(math.asin(float(n[2].clamp(-1, 1)))), math.degrees(math.atan2(float(n[1]), float(n[0]))))
-    render_mean_curvature([target, result.mesh], path, ["target", "clone"], view=view, overwrite=overwrite)
+    render_mean_curvature([target, result.mesh], path, ["target", "clone"], view=view_facing(target, roi.to(target.device)),
+                          overwrite=overwrite)

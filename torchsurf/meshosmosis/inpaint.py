@@ -35,7 +35,8 @@ from ..descriptors.constraints import no_constraints
 from ..descriptors.linear import LinearDecoder
 from ..errors import InputError
 from ..ops.graphs import mesh_graph
-from ..osmosis.drift import canonical_theta
+from ..osmosis.drift import canonical_theta, edge_drift_mask
+from ..osmosis.graph import evolve_graph
 from ..restoration.holes import check_single_manifold, close_holes, fair
 from ..restoration.metrics import hausdorff
 from ..structures.meshes import Meshes
@@ -113,8 +114,7 @@ def ncc_offset(delta: torch.Tensor, eps: float) -> torch.Tensor:
 def inpaint_drift(u_ref: torch.Tensor, edges: torch.Tensor, roi: torch.Tensor) -> torch.Tensor:
     """(C, E) drift (7.16) on ``edges`` (E, 2): canonical for ``u_ref`` (n, C) > 0 where both
     ends lie outside ``roi`` (n,) bool, 0 on edges touching the ROI."""
-    theta = canonical_theta(u_ref.T, edges.T)
-    return torch.where(roi[edges].any(1)[None], torch.zeros_like(theta), theta)
+    return canonical_theta(u_ref.T, edges.T) * edge_drift_mask(~roi, edges.T, "both")
 
 
 def _prepare(meshes: Meshes, roi, params: InpaintParams) -> tuple[Meshes, Meshes, torch.Tensor]:
@@ -140,8 +140,6 @@ def _prepare(meshes: Meshes, roi, params: InpaintParams) -> tuple[Meshes, Meshes
 
 def _evolve(sub: Meshes, u_ref: torch.Tensor, roi: torch.Tensor, fixed: torch.Tensor | None,
             params: InpaintParams, progress: bool):
-    from ..osmosis.graph import evolve_graph
-
     g = mesh_graph(sub, params.weights)
     theta = inpaint_drift(u_ref, g.edges, roi)
     return evolve_graph(g, u_ref, theta, tau=params.tau, scheme=params.scheme, tol=params.tol,
@@ -212,7 +210,6 @@ def inpaint_mesh(meshes: Meshes, roi, params: InpaintParams | str | dict | None 
     res = _evolve(sub, u_ref[ids], mask[ids], rim[ids] if params.submesh_rings is not None else None,
                   params, progress)
     u = res.u
-    mass0, mass = u_ref[ids].sum(0), u.sum(0)  # per channel (the core's sums pool the channels)
     kept = ~mask[ids] & ~rim[ids]
     c = mass_bias(u, u_ref[ids], kept)
     if params.rescale and params.submesh_rings is None:
@@ -223,8 +220,8 @@ def inpaint_mesh(meshes: Meshes, roi, params: InpaintParams | str | dict | None 
     verts = decoder.solve(delta_star)
     verts = torch.where(fixed_rec[:, None], v.detach(), verts)
     info.update(iterations=int(res.iterations[0]), converged=bool(res.converged[0]),
-                residual=float(res.residual[0]), c=c.tolist(), mass0=mass0.tolist(),
-                mass=mass.tolist(), free=int((~fixed_rec).sum()))
+                residual=float(res.residual[0]), c=c.tolist(), mass0=res.mass0[0].tolist(),
+                mass=res.mass[0].tolist(), free=int((~fixed_rec).sum()))
     result = InpaintResult(mesh.with_verts(verts), source, mesh, mask, ~fixed_rec, delta, delta_star, m, info)
     return _finish(result, reference, params, t0)
 

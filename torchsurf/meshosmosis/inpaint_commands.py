@@ -14,7 +14,6 @@ interrupted run leaves nothing partial and an input is never overwritten.
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import torch
@@ -64,14 +63,7 @@ def run_command(args) -> None:
 
 def render(result: InpaintResult, path: str | Path, overwrite: bool) -> None:
     """``M`` and ``M*`` side by side, coloured by mean curvature, seen from the ROI's normal."""
-    from ..ops import vertex_normals
-    from ..plot import render_mean_curvature
+    from ..plot import render_mean_curvature, view_facing
 
-    src = result.source
-    n = vertex_normals(src.verts_packed(), src.faces_packed())[result.roi].sum(0)
-    if not float(n.norm()) > 0:  # empty ROI: the default view
-        render_mean_curvature([src, result.mesh], path, ["input M", "inpainted"], overwrite=overwrite)
-        return
-    n = n / n.norm()
-    view = (math.degrees(math.asin(float(n[2].clamp(-1, 1)))), math.degrees(math.atan2(float(n[1]), float(n[0]))))
-    render_mean_curvature([src, result.mesh], path, ["input M", "inpainted"], view=view, overwrite=overwrite)
+    render_mean_curvature([result.source, result.mesh], path, ["input M", "inpainted"],
+                          view=view_facing(result.source, result.roi), overwrite=overwrite)

@@ -27,7 +27,6 @@ from itertools import pairwise
 
 import numpy as np
 import scipy.sparse
-import scipy.sparse.csgraph
 import scipy.sparse.linalg
 import torch
 from torch import Tensor
@@ -35,7 +34,7 @@ from torch import Tensor
 from ..errors import InputError, SolverError, StabilityError
 from ..linalg import to_scipy
 from ..loop import RunResult, Scheme, item_norm, relative_change, run
-from ..structures.graphs import Graphs
+from ..structures.graphs import Graphs, component_labels
 from .drift import canonical_theta
 from .flux import EdgeFlux
 from .schemes import lu_factor, threaded
@@ -71,11 +70,12 @@ def graph_theta(graph: Graphs, v: Tensor) -> Tensor:
 
 
 def _check_theta(graph: Graphs, theta: Tensor, channels: int, dtype) -> Tensor:
+    """``theta`` as ``(C, M)`` on the graph's device and ``dtype``, ``|theta| <= 1``."""
     M = graph.edges.shape[0]
     if not isinstance(theta, Tensor) or theta.shape not in ((channels, M), (M,)):
         raise InputError(f"theta must be ({channels}, {M}) or ({M},), got "
                          f"{tuple(theta.shape) if isinstance(theta, Tensor) else type(theta).__name__}")
-    theta = theta.to(dtype).expand(channels, M)
+    theta = theta.to(device=graph.device, dtype=dtype).expand(channels, M)
     if not bool(torch.isfinite(theta).all()) or bool((theta.abs() > 1 + 1e-12).any()):
         raise InputError("theta must be finite with |theta| <= 1 (non-negative off-diagonals, Prop. 5.5.3); "
                          f"max |theta| = {float(theta.abs().max()):.6g}")
@@ -244,7 +244,7 @@ def evolve_graph(graph: Graphs, u0: Tensor, theta: Tensor, tau: float = 1e3, sch
     """
     graph = _check_graph(graph)
     u0 = _check_field(graph, u0, "u0").to(graph.device)
-    model = GraphOsmosis(graph, theta.to(graph.device) if isinstance(theta, Tensor) else theta, u0.shape[1], fixed)
+    model = GraphOsmosis(graph, theta, u0.shape[1], fixed)
     s = GraphOsmosisScheme(model, u0, tau, scheme)
     result = run(s, max_iter=max_steps, tol=tol, progress=progress)
     u = result.state["u"]
@@ -268,11 +268,9 @@ def graph_steady_state(graph: Graphs, u0: Tensor, theta: Tensor, fixed: Tensor |
     """
     graph = _check_graph(graph)
     u0 = _check_field(graph, u0, "u0")
-    model = GraphOsmosis(graph, theta.to(graph.device) if isinstance(theta, Tensor) else theta, u0.shape[1], fixed)
+    model = GraphOsmosis(graph, theta, u0.shape[1], fixed)
     n = graph.n_verts
-    e = graph.edges.cpu().numpy()
-    _, comp = scipy.sparse.csgraph.connected_components(
-        scipy.sparse.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)), directed=False)
+    comp = component_labels(graph.edges, n)
     fixed_np = model.fixed.cpu().numpy()
     g = u0.detach().cpu().numpy()
     anchored = np.zeros(comp.max() + 1, bool)

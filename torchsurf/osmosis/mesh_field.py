@@ -27,7 +27,14 @@ from ..ops.geometry import mean_edge_length
 from ..ops.graphs import MESH_WEIGHTS, mesh_graph
 from ..structures.graphs import Graphs, cut_vertices, dilate
 from ..structures.meshes import Meshes, check_meshes
-from .graph import GRAPH_SCHEMES, GraphOsmosisResult, evolve_graph, graph_theta
+from .drift import edge_drift_mask
+from .graph import (
+    GRAPH_SCHEMES,
+    GraphOsmosisResult,
+    channel_mass,
+    evolve_graph,
+    graph_theta,
+)
 from .nonlocal_graph import mesh_nonlocal_graph
 
 INITS = ("field", "constant")
@@ -154,12 +161,9 @@ def edit_mesh_field(meshes: Meshes, field: Tensor, shadow: Tensor | None = None,
         if not bool(s.any()) or bool(s.all()):
             raise InputError("edit_mesh_field: the shadow mask must select some but not all vertices")
         band = ring_band(graph, s, prm.band)
-        e = graph.edges
-        theta = theta * ~(band[e[:, 0]] | band[e[:, 1]])
+        theta = theta * edge_drift_mask(~band, graph.edges.T, "both")
     u0 = v
     if prm.init == "constant":  # each mesh's channel means
-        vb = meshes.vertex_batch
-        means = torch.zeros(len(meshes), v.shape[1], dtype=v.dtype, device=v.device).index_add_(0, vb, v)
-        u0 = (means / meshes.num_verts_per_mesh().to(v)[:, None])[vb]
+        u0 = (channel_mass(graph, v) / meshes.num_verts_per_mesh().to(v)[:, None])[graph.vertex_batch]
     evolution = evolve_graph(graph, u0, theta, prm.tau, prm.scheme, prm.tol, prm.max_steps, progress=progress)
     return MeshFieldResult(evolution.u - prm.offset, band, evolution, prm)

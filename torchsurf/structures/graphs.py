@@ -5,8 +5,8 @@ A :class:`Graphs` batch stores every undirected edge once, ``edges[e] = (i_e, j_
 ``i_e < j_e`` in packed vertex ids, and one weight ``w_e > 0`` per edge, so the thesis's
 ``1/2 sum over ordered pairs`` is ``sum_e``. Builders: :func:`grid_graph` (the square grid of
 the thesis's tables, images), :func:`knn_graph` (point sets), :func:`edge_list_graph`; mesh
-edge graphs are :func:`torchsurf.ops.mesh_graph`. Vertex sets on an edge list: :func:`hop_distance`,
-:func:`dilate`, :func:`cut_vertices`.
+edge graphs are :func:`torchsurf.ops.mesh_graph`. Vertex sets on an edge list: :func:`component_labels`,
+:func:`hop_distance`, :func:`dilate`, :func:`cut_vertices`.
 """
 
 from __future__ import annotations
@@ -109,14 +109,7 @@ class Graphs:
 
     def components(self) -> Tensor:
         """``(B,)`` long number of connected components of each graph (setup-time, on the CPU)."""
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import connected_components
-
-        e = self.edges.cpu().numpy()
-        n = self.n_verts
-        _, labels = connected_components(coo_matrix((e[:, 0] * 0 + 1, (e[:, 0], e[:, 1])), shape=(n, n)),
-                                         directed=False)
-        labels = torch.as_tensor(labels)
+        labels = torch.as_tensor(component_labels(self.edges, self.n_verts))
         owner = self.vertex_batch.cpu()
         return torch.tensor([labels[owner == b].unique().numel() for b in range(len(self))])
 
@@ -212,18 +205,30 @@ def knn_graph(points: Tensor, k: int = 8, sigma: float | None = None) -> Graphs:
     return edge_list_graph(edges, torch.exp(-(dist.reshape(-1) / s) ** 2), x.shape[0], x.dtype)
 
 
+def _adjacency(edges: Tensor, n: int):
+    """scipy CSR pattern ``(n, n)`` of ``edges (M, 2)`` (one direction; graph routines symmetrise)."""
+    from scipy.sparse import coo_matrix
+
+    e = edges.cpu().numpy()
+    return coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+
+
+def component_labels(edges: Tensor, n: int) -> np.ndarray:
+    """``(n,)`` connected-component label of every node of ``edges (M, 2)`` (numpy, setup-time)."""
+    from scipy.sparse.csgraph import connected_components
+
+    return connected_components(_adjacency(edges, n), directed=False)[1]
+
+
 def hop_distance(edges: Tensor, n: int, seeds: Tensor) -> Tensor:
     """``(n,)`` long BFS hops along ``edges (M, 2)`` from the nearest node of ``seeds (n,)`` bool;
     ``-1`` where no seed is reachable (another component, or no seed)."""
-    from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import dijkstra
 
     src = torch.nonzero(seeds.cpu()).reshape(-1).numpy()
     if src.size == 0:
         return torch.full((n,), -1, dtype=torch.long, device=seeds.device)
-    e = edges.cpu().numpy()
-    adj = coo_matrix((e[:, 0] * 0 + 1.0, (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
-    d = dijkstra(adj, directed=False, indices=src, unweighted=True, min_only=True)
+    d = dijkstra(_adjacency(edges, n), directed=False, indices=src, unweighted=True, min_only=True)
     return torch.as_tensor(np.where(np.isfinite(d), d, -1).astype(np.int64), device=seeds.device)
 
 

@@ -16,7 +16,6 @@ interrupted run leaves nothing partial and an input is never overwritten.
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import torch
@@ -74,11 +73,7 @@ def run_command(args) -> None:
 
 def render(base: Meshes, result: TransferResult, path: str | Path, overwrite: bool) -> None:
     """Base and result side by side, coloured by mean curvature, seen from the patch's normal."""
-    from ..ops import vertex_normals
-    from ..plot import render_mean_curvature
+    from ..plot import render_mean_curvature, view_facing
 
-    n = vertex_normals(base.verts_packed(), base.faces_packed())[result.setup.region.vertices].sum(0)
-    n = n / n.norm().clamp(min=1e-300)
-    view = (math.degrees(math.asin(float(n[2].clamp(-1, 1)))), math.degrees(math.atan2(float(n[1]), float(n[0]))))
-    render_mean_curvature([base, result.mesh], path, ["base", f"GTT-{result.params.model.upper()}"], view=view,
-                          overwrite=overwrite)
+    render_mean_curvature([base, result.mesh], path, ["base", f"GTT-{result.params.model.upper()}"],
+                          view=view_facing(base, result.setup.region.vertices), overwrite=overwrite)
