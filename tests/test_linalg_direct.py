@@ -96,6 +96,27 @@ def test_cholesky_backends_reject_non_spd(backend, device):
         factorize(from_scipy(nonsymmetric(), device=device), backend=backend)
 
 
+@pytest.mark.parametrize("backend", BACKENDS + ["auto"])
+def test_simplicial_mode_solves_as_the_default_mode(backend, device):
+    S = grid_laplacian()
+    B = rhs(S.shape[0], 3, device=device)
+    A = from_scipy(S, device=device)
+    simplicial, supernodal = factorize(A, backend, mode="simplicial"), factorize(A, backend)
+    assert simplicial is not supernodal  # the mode is part of the cache key
+    np.testing.assert_allclose(simplicial.solve(B).cpu().numpy(), supernodal.solve(B).cpu().numpy(), rtol=1e-12)
+
+
+@CHOLMOD
+def test_simplicial_cholmod_rejects_indefinite_and_auto_falls_back():
+    # CHOLMOD's simplicial LDL^T factors this symmetric indefinite matrix without complaint:
+    # only the check on D stops it from passing as positive definite
+    S = from_scipy(grid_laplacian(shift=-1.0))
+    with pytest.raises(SolverError, match="not positive definite"):
+        factorize(S, backend="cholmod", mode="simplicial")
+    assert factorize(S, mode="simplicial").backend == "superlu"
+    assert factorize(from_scipy(grid_laplacian()), mode="simplicial").backend == "cholmod"
+
+
 def test_singular_matrix_raises_solver_error(device):
     singular = from_scipy(sp.csr_matrix(np.array([[1.0, 1.0], [1.0, 1.0]])), device=device)
     with pytest.raises(SolverError, match="singular"):
@@ -208,6 +229,8 @@ def test_bad_inputs_raise_input_error(device):
         solve(A.to_dense(), B)
     with pytest.raises(InputError, match="backend must be one of"):
         solve(A, B, backend="umfpack")
+    with pytest.raises(InputError, match="mode must be one of"):
+        factorize(A, mode="auto")
     B[5, 0] = float("inf")
     with pytest.raises(InputError, match="B has 1 non-finite"):
         solve(A, B)

@@ -109,7 +109,7 @@ class GaussNewtonScheme(Scheme):
         values = torch.cat([-self.enc.weights[r.mask], torch.ones_like(ids, dtype=self.enc.weights.dtype)])
         A = torch.sparse_coo_tensor(torch.stack([rows, cols]), values, (n, n)).coalesce()
         A_FF, A_FFt = Restriction(A.indices(), self.free, self.free)(A)
-        factor = factorize(add_diagonal(gram(A_FF, A_FFt), self.penalty_diag[::3]))
+        factor = factorize(add_diagonal(gram(A_FF, A_FFt), self.penalty_diag[::3]), mode="simplicial")
         return lambda R: factor.solve(R.reshape(-1, 3)).reshape(R.shape)
 
     def step(self, state, active):

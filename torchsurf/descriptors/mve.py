@@ -21,7 +21,7 @@ import torch
 
 from ..errors import InputError, format_indices
 from ..ops.assembly import Pattern, entry_pattern
-from ..ops.geometry import _safe_norm, gather_rows
+from ..ops.geometry import _safe_norm, _safe_sqrt, gather_rows
 from ..structures.meshes import Meshes, check_meshes
 from .rings import PaddedRings, closed_ring_vertices, padded_rings, ring_normal
 from .weights import projected_mean_value_weights, row_normalize
@@ -108,6 +108,17 @@ def _check_verts(verts: torch.Tensor, enc: MeanValueEncoding, where: str) -> Non
                          f"{enc.weights.dtype} on {enc.weights.device}")
 
 
+def _tangential_edges(ring: torch.Tensor, w: torch.Tensor, n: torch.Tensor):
+    """``u_i = sum_k w_ik v_k`` (3 tensors (...,)) and ``e_ij = N_i (u_i - v_j)`` (3 tensors
+    (..., K)) of padded rings, per coordinate (see :func:`~torchsurf.descriptors.rings.ring_normal`)."""
+    x, y, z = ring.unbind(-1)
+    nx, ny, nz = (c[..., None] for c in n.unbind(-1))
+    u = [(w * c).sum(-1) for c in (x, y, z)]
+    ex, ey, ez = u[0][..., None] - x, u[1][..., None] - y, u[2][..., None] - z
+    height = ex * nx + ey * ny + ez * nz
+    return u, (ex - height * nx, ey - height * ny, ez - height * nz)
+
+
 def ring_decode(ring: torch.Tensor, ring_for_normal: torch.Tensor, w: torch.Tensor, b: torch.Tensor,
                 mask: torch.Tensor, nxt: torch.Tensor) -> torch.Tensor:
     """``F_i`` (1.38) of padded rings over any leading dims: ring (..., K, 3) -> (..., 3).
@@ -116,11 +127,9 @@ def ring_decode(ring: torch.Tensor, ring_for_normal: torch.Tensor, w: torch.Tens
     autograd hold the normal constant, the thesis' frozen-normal Jacobian).
     """
     _, n = ring_normal(ring_for_normal, mask, nxt)
-    u = (w[..., None] * ring).sum(-2)
-    e = u[..., None, :] - ring
-    e = e - (e * n[..., None, :]).sum(-1, keepdim=True) * n[..., None, :]
-    s = (w * b * _safe_norm(e)).sum(-1)
-    return u + s[..., None] * n
+    u, (ex, ey, ez) = _tangential_edges(ring, w, n)
+    s = (w * b * _safe_sqrt(ex * ex + ey * ey + ez * ez)).sum(-1)
+    return torch.stack(u, -1) + s[..., None] * n
 
 
 def mve_decoder(verts: torch.Tensor, enc: MeanValueEncoding) -> torch.Tensor:
@@ -165,15 +174,14 @@ def mve_ring_jacobian(verts: torch.Tensor, enc: MeanValueEncoding, kind: str = "
         dF = jac[0] + jac[1] if kind == "exact" else jac[0]  # (n, 3, K, 3)
         return -dF.permute(0, 2, 1, 3)
     _, n = ring_normal(ring, r.mask, r.nxt)
-    u = (w[..., None] * ring).sum(-2)
-    e = u[:, None, :] - ring
-    e = e - (e * n[:, None, :]).sum(-1, keepdim=True) * n[:, None, :]
-    length = _safe_norm(e, keepdim=True)
-    e_hat = torch.where(length > 0, e / length.clamp(min=torch.finfo(e.dtype).tiny), 0.0)
-    g = ((w * b)[..., None] * e_hat).sum(1)
-    q = b[..., None] * e_hat - g[:, None, :]
-    eye = torch.eye(3, dtype=verts.dtype, device=verts.device)
-    return -w[..., None, None] * (eye - n[:, None, :, None] * q[:, :, None, :])
+    _, e = _tangential_edges(ring, w, n)
+    length = _safe_sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+    inverse = torch.where(length > 0, 1 / length.clamp(min=torch.finfo(length.dtype).tiny), 0.0)
+    e_hat = [c * inverse for c in e]
+    q = [b * c - (w * b * c).sum(-1, keepdim=True) for c in e_hat]  # b_ij ê_ij - g_i
+    normal = n.unbind(-1)
+    rows = [torch.stack([w * (normal[a][:, None] * q[c] - float(a == c)) for c in range(3)], -1) for a in range(3)]
+    return torch.stack(rows, -2)
 
 
 def jacobian_pattern(enc: MeanValueEncoding, kind: str) -> tuple[Pattern, torch.Tensor]:

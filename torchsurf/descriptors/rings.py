@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import torch
 
-from ..ops.geometry import _safe_norm
+from ..ops.geometry import _safe_sqrt
 from ..structures.topology import Topology
 
 
@@ -57,16 +57,12 @@ def padded_rings(topo: Topology, center: torch.Tensor) -> PaddedRings:
     return PaddedRings(center, neighbor, mask, nxt, slot)
 
 
-def take(x: torch.Tensor, position: torch.Tensor) -> torch.Tensor:
-    """``x[..., position[..., k], :]`` for ring data ``x`` (..., K, 3) and ``position`` (..., K)."""
-    return torch.take_along_dim(x, position[..., None], dim=-2)
-
-
 def ring_normal(ring: torch.Tensor, mask: torch.Tensor, nxt: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Ring centroid and MVE normal (1.34) of padded rings, over any leading dims.
 
     ``m_i = sum_j (v_j - l_i) x (v_{j+1} - l_i)`` (twice the ring's vector area; the centroid
-    cancels for a closed ring but keeps the sum well conditioned far from the origin).
+    cancels for a closed ring but keeps the sum well conditioned far from the origin). Padding
+    entries are their own successor, so their cross products vanish exactly.
 
     Args:
         ring: (..., K, 3) neighbour positions; mask: (..., K) bool; nxt: (..., K) long.
@@ -74,9 +70,14 @@ def ring_normal(ring: torch.Tensor, mask: torch.Tensor, nxt: torch.Tensor) -> tu
     Returns:
         centroid (..., 3) ``l_i``; normal (..., 3) ``m_i / |m_i|`` (zero where ``m_i = 0``).
     """
-    m = mask.to(ring.dtype)[..., None]
-    centroid = (ring * m).sum(-2) / m.sum(-2)
-    q = ring - centroid[..., None, :]
-    area = (torch.linalg.cross(q, take(q, nxt), dim=-1) * m).sum(-2)
-    length = _safe_norm(area, keepdim=True)
-    return centroid, torch.where(length > 0, area / length.clamp(min=torch.finfo(ring.dtype).tiny), 0.0)
+    # per-coordinate (..., K) slabs: reductions over K and 3-vector algebra on whole slabs run
+    # several times faster on the CPU than sums over a trailing dimension of size 3
+    m = mask.to(ring.dtype)
+    count = m.sum(-1)
+    centroid = [(c * m).sum(-1) / count for c in ring.unbind(-1)]
+    qx, qy, qz = (c - l[..., None] for c, l in zip(ring.unbind(-1), centroid))
+    px, py, pz = (q.gather(-1, nxt) for q in (qx, qy, qz))
+    area = ((qy * pz - qz * py).sum(-1), (qz * px - qx * pz).sum(-1), (qx * py - qy * px).sum(-1))
+    length = _safe_sqrt(area[0] * area[0] + area[1] * area[1] + area[2] * area[2])
+    inverse = torch.where(length > 0, 1 / length.clamp(min=torch.finfo(ring.dtype).tiny), 0.0)
+    return torch.stack(centroid, -1), torch.stack([a * inverse for a in area], -1)

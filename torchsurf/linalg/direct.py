@@ -2,8 +2,11 @@
 
 Backends:
     ``"cholmod"``: CHOLMOD through scikit-sparse (optional; 0.4 and 0.5 APIs). The symbolic
-        analysis runs once per sparsity pattern; new values only redo the numeric factorization.
-        Runs on the CPU.
+        analysis runs once per sparsity pattern (and mode); new values only redo the numeric
+        factorization. Runs on the CPU. ``mode="supernodal"`` (default, LL^T with dense
+        blocks) factors fastest when the fill is large; ``mode="simplicial"`` (LDL^T, checked
+        for ``D > 0``) factors moderate fill faster and solves a few right-hand sides about
+        2x faster: the choice for a factorization that serves many solves (a preconditioner).
     ``"cholespy"``: CHOLMOD inside the cholespy wheel. Factors on the CPU and solves on the
         matrix's device (CPU or CUDA); every new matrix is analysed and factored from scratch.
     ``"superlu"``: scipy's SuperLU (LU with partial pivoting, COLAMD ordering): any nonsingular
@@ -19,8 +22,8 @@ input's device. For a solve that never leaves the GPU use the iterative
 :func:`~torchsurf.linalg.cg` (SPD) or :func:`~torchsurf.linalg.bicgstab`.
 
 Cache: the last :data:`CACHE_SIZE` factorizations are kept (least recently used dropped
-first), keyed by the exact pattern and values, dtype, device and requested backend; as many
-patterns keep their CHOLMOD symbolic analysis. A factorization of a large mesh can take
+first), keyed by the exact pattern and values, dtype, device, requested backend and mode; as
+many patterns keep their CHOLMOD symbolic analyses. A factorization of a large mesh can take
 gigabytes: lower ``CACHE_SIZE`` (0 disables caching) or call :func:`clear_cache`.
 :func:`cache_info` counts hits, numeric factorizations and symbolic analyses.
 """
@@ -42,6 +45,7 @@ from .pattern import SparsityPattern
 from .sparse import check_coo, check_dense, check_finite, edge_dot
 
 BACKENDS = ("auto", "cholmod", "cholespy", "superlu")
+MODES = ("supernodal", "simplicial")
 CACHE_SIZE = 4
 
 _lock = threading.Lock()
@@ -83,7 +87,7 @@ class _Pattern:
         t_pattern, self.perm = SparsityPattern(indices, (n, n)).transpose
         self.symmetric = torch.equal(t_pattern.indices, indices)
         self.diag = (indices[0] == indices[1]).nonzero()[:, 0]
-        self.symbolic = None  # CHOLMOD analysis, made by the first cholmod factorization
+        self.symbolic = {}  # CHOLMOD analysis per mode, made by the first cholmod factorization
 
     def matches(self, indices: torch.Tensor, n: int) -> bool:
         return (self.n == n and self.indices.shape == indices.shape
@@ -152,24 +156,28 @@ class _Cholespy:
 
 
 class _Cholmod:
-    def __init__(self, pattern: _Pattern, values: torch.Tensor):
+    def __init__(self, pattern: _Pattern, values: torch.Tensor, mode: str):
         cholmod = _cholmod()
         new_api = hasattr(cholmod, "CholeskyFactor")  # scikit-sparse >= 0.5
         S = pattern.csc(values.to(torch.float64), sparse_array=new_api)
-        if pattern.symbolic is None:
+        if mode not in pattern.symbolic:
             _count("analyses")
-            # Supernodal factors are always LL^T, so an indefinite A is reported as with
-            # cholespy (CHOLMOD's simplicial default, LDL^T, factors some without pivoting).
-            pattern.symbolic = (cholmod.CholeskyFactor(S, supernodal_mode="supernodal") if new_api
-                                else cholmod.analyze(S, mode="supernodal"))
+            # Supernodal factors are LL^T, which meets a non-positive pivot on an indefinite A
+            # (as cholespy does); the 0.4 API's simplicial factors are LDL^T, checked below.
+            pattern.symbolic[mode] = (cholmod.CholeskyFactor(S, supernodal_mode=mode) if new_api
+                                      else cholmod.analyze(S, mode=mode))
         _count("factorizations")
         try:
             if new_api:
-                self._factor = pattern.symbolic.copy().factorize(S)
+                self._factor = pattern.symbolic[mode].copy().factorize(S)
             else:
-                self._factor = pattern.symbolic.cholesky(S)
+                self._factor = pattern.symbolic[mode].cholesky(S)
         except cholmod.CholmodNotPositiveDefiniteError as e:
             raise _NotPositiveDefinite(str(e)) from None
+        if not new_api and mode == "simplicial":
+            d = self._factor.D()
+            if not (d > 0).all():
+                raise _NotPositiveDefinite(f"LDL^T pivot {float(d.min()):.3g} <= 0")
         self._solve = self._factor.solve if new_api else self._factor.solve_A
 
     def __call__(self, B: torch.Tensor, transpose: bool) -> torch.Tensor:
@@ -274,12 +282,13 @@ def _pattern(indices: torch.Tensor, n: int) -> _Pattern:
     return p
 
 
-def _cholesky(backend: str, pattern: _Pattern, values: torch.Tensor, request: str) -> Factorization:
-    solver = (_Cholmod if backend == "cholmod" else _Cholespy)(pattern, values)
+def _cholesky(backend: str, pattern: _Pattern, values: torch.Tensor, request: str, mode: str) -> Factorization:
+    solver = _Cholmod(pattern, values, mode) if backend == "cholmod" else _Cholespy(pattern, values)
     return Factorization(backend, solver, pattern, values, request)
 
 
-def _build(pattern: _Pattern, values: torch.Tensor, backend: str) -> Factorization:
+def _build(pattern: _Pattern, values: torch.Tensor, backend: str, mode: str) -> Factorization:
+    request = f"{backend}/{mode}"
     if backend in ("cholmod", "cholespy"):
         if not pattern.symmetric_values(values):
             raise InputError(f"backend={backend!r} needs a symmetric matrix and A is not "
@@ -289,7 +298,7 @@ def _build(pattern: _Pattern, values: torch.Tensor, backend: str) -> Factorizati
             raise SolverError(f"A is not positive definite: diagonal entries at rows "
                               f"{format_indices(rows)} are missing or <= 0 (backend={backend!r})")
         try:
-            return _cholesky(backend, pattern, values, backend)
+            return _cholesky(backend, pattern, values, request, mode)
         except _NotPositiveDefinite as e:
             raise SolverError(f"A is not positive definite ({backend}: {e}); use "
                               "backend='superlu' or 'auto'") from None
@@ -297,15 +306,17 @@ def _build(pattern: _Pattern, values: torch.Tensor, backend: str) -> Factorizati
             and not pattern.nonpositive_diagonal(values):
         try:  # cholmod solves on the host: on a GPU, cholespy keeps the solves on the device
             chol = "cholmod" if cholmod_available() and values.device.type == "cpu" else "cholespy"
-            return _cholesky(chol, pattern, values, "auto")
+            return _cholesky(chol, pattern, values, request, mode)
         except _NotPositiveDefinite:
             pass  # symmetric but indefinite: LU below
-    return Factorization("superlu", _SuperLU(pattern, values), pattern, values, backend)
+    return Factorization("superlu", _SuperLU(pattern, values), pattern, values, request)
 
 
-def _factorize(A: torch.Tensor, backend: str) -> Factorization:
+def _factorize(A: torch.Tensor, backend: str, mode: str = "supernodal") -> Factorization:
     if backend not in BACKENDS:
         raise InputError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if mode not in MODES:
+        raise InputError(f"mode must be one of {MODES}, got {mode!r}")
     if backend == "cholmod" and not cholmod_available():
         raise InputError("backend='cholmod' needs scikit-sparse (import sksparse.cholmod failed)")
     if A.dtype not in (torch.float32, torch.float64):
@@ -316,29 +327,32 @@ def _factorize(A: torch.Tensor, backend: str) -> Factorization:
     pattern = _pattern(A.indices(), A.shape[0])
     with _lock:
         for i, f in enumerate(_factors):
-            if f._matches(pattern, values, backend):
+            if f._matches(pattern, values, f"{backend}/{mode}"):
                 _factors.append(_factors.pop(i))
                 _stats["hits"] += 1
                 return f
-    f = _build(pattern, values, backend)
+    f = _build(pattern, values, backend, mode)
     with _lock:
         _factors.append(f)
         del _factors[:max(len(_factors) - CACHE_SIZE, 0)]
     return f
 
 
-def factorize(A: torch.Tensor, backend: str = "auto") -> Factorization:
+def factorize(A: torch.Tensor, backend: str = "auto", mode: str = "supernodal") -> Factorization:
     """Factor a square sparse matrix, or fetch its factorization from the cache.
 
     Args:
         A: sparse COO (n, n), float32 or float64, finite.
         backend: ``"auto"``, ``"cholmod"``, ``"cholespy"`` or ``"superlu"`` (see module doc).
+        mode: CHOLMOD's ``"supernodal"`` or ``"simplicial"`` factor (see module doc); the
+            other backends ignore it.
 
     Raises:
-        InputError: bad A, unknown or unavailable backend, non-symmetric A for a Cholesky backend.
+        InputError: bad A, unknown or unavailable backend or mode, non-symmetric A for a Cholesky
+            backend.
         SolverError: A not positive definite (Cholesky backends) or singular.
     """
-    return _factorize(check_coo(A, square=True), backend)
+    return _factorize(check_coo(A, square=True), backend, mode)
 
 
 def solve(A: torch.Tensor, B: torch.Tensor, backend: str = "auto") -> torch.Tensor:

@@ -34,11 +34,14 @@ def check_verts_faces(verts, faces, where: str) -> None:
             raise InputError(f"{where}: faces index vertices outside [0, {verts.shape[0]})")
 
 
+def _safe_sqrt(sq: torch.Tensor) -> torch.Tensor:
+    """``sqrt`` of a squared norm with a zero (not NaN) gradient at zero."""
+    return torch.where(sq > 0, sq.clamp(min=torch.finfo(sq.dtype).tiny).sqrt(), torch.zeros_like(sq))
+
+
 def _safe_norm(x: torch.Tensor, dim: int = -1, keepdim: bool = False) -> torch.Tensor:
     """Euclidean norm with a zero (not NaN) gradient at zero."""
-    sq = (x * x).sum(dim, keepdim=keepdim)
-    pos = sq > 0
-    return torch.where(pos, sq.clamp(min=torch.finfo(x.dtype).tiny).sqrt(), torch.zeros_like(sq))
+    return _safe_sqrt((x * x).sum(dim, keepdim=keepdim))
 
 
 def rowdot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
