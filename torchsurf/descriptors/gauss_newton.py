@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 
 from ..errors import InputError, format_indices
-from ..linalg import Restriction, SparseMatrix, add_diagonal, cg, factorize, gram, spmm
+from ..linalg import Restriction, SparseMatrix, add_diagonal, cg, factorize, gram
 from ..loop import Scheme, item_sum, run
 from ..ops.geometry import rowdot
 from ..structures.meshes import Meshes, check_meshes
@@ -23,8 +23,8 @@ from .mve import (
     JACOBIANS,
     MeanValueEncoding,
     jacobian_pattern,
-    mve_jacobian,
     mve_residual,
+    mve_ring_jacobian,
 )
 
 #: Halvings of the step before a mesh's line search gives up for this iteration (step 0).
@@ -58,7 +58,14 @@ class GaussNewtonScheme(Scheme):
         self.free = ~fixed
         self.free_ids = torch.nonzero(self.free).reshape(-1)
         free3 = self.free.repeat_interleave(3)
-        self.restrict = Restriction(jacobian_pattern(enc, jacobian)[0].indices, free3, free3)
+        pattern, keep = jacobian_pattern(enc, jacobian)
+        self.restrict = Restriction(pattern.indices, free3, free3)
+        # J's and J^T's values are one gather each from the ring blocks (then a 1 for the
+        # identity): mve_jacobian's assembly and the restriction folded into one index
+        source = torch.cat([keep.reshape(-1).nonzero()[:, 0], torch.full_like(
+            enc.rings.center, keep.numel()).repeat_interleave(3)])
+        self.j_index = source[pattern.perm][self.restrict.keep]
+        self.jt_index = self.j_index[self.restrict.perm]
         self.penalty_diag = cons.diagonal(fixed.shape[0], init)[self.free].repeat_interleave(3)
         self.groups3 = self.vb[self.free_ids].repeat_interleave(3)  # per-mesh CG recurrences
 
@@ -86,14 +93,18 @@ class GaussNewtonScheme(Scheme):
         if not self.free_ids.numel():
             return torch.zeros_like(verts)
         r = mve_residual(verts, self.enc)[self.free_ids].reshape(-1)
-        J, Jt = self.restrict(mve_jacobian(verts, self.enc, self.jacobian))
-        g = spmm(Jt, r) + self.cons.gradient(verts)[self.free_ids].reshape(-1)
+        blocks = mve_ring_jacobian(verts, self.enc, "exact" if self.jacobian == "exact" else "frozen_normal")
+        values = torch.cat([blocks.reshape(-1), blocks.new_ones(1)])
+        J, Jt = values[self.j_index], values[self.jt_index]
+        Jtm = SparseMatrix(self.restrict.t_pattern.csr(Jt))
+        g = Jtm.matmul(r) + self.cons.gradient(verts)[self.free_ids].reshape(-1)
         if self.gn_solver == "direct":
-            p = -factorize(add_diagonal(gram(J, Jt), self.penalty_diag)).solve(g)
+            H = gram(self.restrict.pattern.coo(J), self.restrict.t_pattern.coo(Jt))
+            p = -factorize(add_diagonal(H, self.penalty_diag)).solve(g)
         else:
             if self.preconditioner is None:
                 self.preconditioner = self.ring_preconditioner()
-            Jm, Jtm, d = SparseMatrix.from_coo(J), SparseMatrix.from_coo(Jt), self.penalty_diag[:, None]
+            Jm, d = SparseMatrix(self.restrict.pattern.csr(J)), self.penalty_diag[:, None]
             p = -cg(lambda X: Jtm.matmul(Jm.matmul(X)) + d * X, g[:, None], rtol=PCG_RTOL, maxiter=PCG_MAXITER,
                     preconditioner=self.preconditioner, raise_on_fail=False, groups=self.groups3).solution[:, 0]
         return torch.zeros_like(verts).index_copy(0, self.free_ids, p.reshape(-1, 3))
@@ -107,7 +118,7 @@ class GaussNewtonScheme(Scheme):
         rows = torch.cat([r.center[:, None].expand_as(r.neighbor)[r.mask], ids])
         cols = torch.cat([r.neighbor[r.mask], ids])
         values = torch.cat([-self.enc.weights[r.mask], torch.ones_like(ids, dtype=self.enc.weights.dtype)])
-        A = torch.sparse_coo_tensor(torch.stack([rows, cols]), values, (n, n)).coalesce()
+        A = torch.sparse_coo_tensor(torch.stack([rows, cols]), values, (n, n), check_invariants=False).coalesce()
         A_FF, A_FFt = Restriction(A.indices(), self.free, self.free)(A)
         factor = factorize(add_diagonal(gram(A_FF, A_FFt), self.penalty_diag[::3]), mode="simplicial")
         return lambda R: factor.solve(R.reshape(-1, 3)).reshape(R.shape)
