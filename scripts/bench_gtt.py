@@ -67,9 +67,12 @@ def main() -> None:
     mask = surface.patch_mask((-math.pi / 4, math.pi / 4), (-math.pi / 4, math.pi / 4))
     texture = egg_crate(n, bumps=4, height=0.05)
     print(f"texture {n}x{n}, sphere patch; CHOLMOD via scikit-sparse: {cholmod_available()}")
+    totals = {}
     for jacobian, gn_solver in (("frozen_normal", "direct"), ("block_diagonal", "direct"),
                                 ("frozen_normal", "pcg"), ("block_diagonal", "pcg")):
+        clear_cache()  # every transfer factors from scratch (the PCG runs share a preconditioner)
         r = transfer(base, mask, texture, model="mve", jacobian=jacobian, gn_solver=gn_solver)
+        totals[jacobian, gn_solver] = r.timings["total"]
         rep = r.report()
         times = r.history.times
         per_it = torch.diff(times, prepend=times.new_zeros(1))
@@ -92,8 +95,11 @@ def main() -> None:
         r = transfer(base, mask, texture, model=model)
         print(f"\nGTT-{model.upper()}: total {r.timings['total']:.2f} s (solve {r.timings['solve']:.2f} s, "
               f"{r.report()['iterations']} iterations)")
-    print(f"\nthesis range over Fig. 3.10's columns: {THESIS_RANGE[0]}-{THESIS_RANGE[1]} s per transfer (target: "
-          f">= 5x faster, i.e. <= {THESIS_150[0][0] / 5:.1f} s for the 17.99 s column)")
+    default = totals["frozen_normal", "pcg"]
+    print(f"\ndefault GTT-MVE (frozen-normal Jacobian, PCG): {default:.2f} s per transfer; Fig. 3.10's columns "
+          f"span {THESIS_RANGE[0]}-{THESIS_RANGE[1]} s: here {THESIS_RANGE[0] / default:.1f}x faster than the "
+          f"fastest and {THESIS_RANGE[1] / default:.1f}x than the slowest (target: >= 5x faster than every "
+          f"column, i.e. <= {THESIS_RANGE[0] / 5:.2f} s)")
 
 
 if __name__ == "__main__":
