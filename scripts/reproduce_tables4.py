@@ -15,7 +15,7 @@
   4.2 is a trend comparison.
 
 Prints lambda_OLS, lambda_Rp, RMSR, pOrth (at ||f||_p = 1) and iterations beside the thesis, and
-(``--only 3``) the iterations each method needs for f2 to reach a given RMSR from one start.
+(``--only 3``) the iterations each method needs for f2 to reach each RMSR of a ladder from one start.
 Usage: ``python scripts/reproduce_tables4.py [--quick] [--threads N] [--only 1|41|42|3] [--iters N]
 [--level_iters N] [--step DP] [--methods pgd,admm] [--init p2|continuation] [--n_starts S]``.
 """
@@ -139,23 +139,9 @@ def example2(name: str, graphs, columns: tuple[int, ...], table: dict, iters: in
     return out
 
 
-class RMSRStop(Callback):
-    """Stop once ``RMSR(psi_p^{-1}(t)) <= target`` (checked every ``every`` iterations)."""
-
-    def __init__(self, graphs, p: float, target: float, every: int = 25):
-        self.graphs, self.p, self.target, self.every, self.hit = graphs, p, target, every, None
-
-    def on_step(self, iteration, state, info):
-        if iteration % self.every:
-            return None
-        if float(ols_eigenvalue(self.graphs, psi_inv(state["t"], self.p), self.p)[1][0]) <= self.target:
-            self.hit = iteration
-            return True
-        return None
-
-
 def iterations_to_rmsr(graphs, cases, cap: int) -> None:
-    """Iterations each method needs for f2 to reach an RMSR, from the same start psi_p(f2 at p = 2)."""
+    """Iterations each method needs for f2 to reach each RMSR of a ladder, from the same start
+    psi_p(f2 at p = 2) (checked every 25 iterations)."""
     print(f"\n== iterations to reach an RMSR, f2 on the square, start psi_p(eigsh f2), cap {cap}")
     vec = eigsh(graphs.laplacian().to_dense().numpy(), k=2, sigma=-1e-3, which="LM")[1][:, 1]
     ones = torch.ones(graphs.n_verts, dtype=torch.float64)
@@ -163,18 +149,36 @@ def iterations_to_rmsr(graphs, cases, cap: int) -> None:
     sqrt_d = torch.sqrt(1 + graphs.valence().double())
     dbasis = (1 / sqrt_d / (1 / sqrt_d).norm())[:, None]
     p_t = torch.tensor
-    for p, target in cases:
+    for p, targets in cases:
         t0 = psi(torch.as_tensor(vec), p)
         schemes = {"M-PGD, fixed alpha 0.05 (thesis)": PGDScheme(graphs, p_t([p]), basis, t0, alpha=0.05),
                    "M-PGD, Armijo + renormalise": PGDScheme(graphs, p_t([p]), basis, t0, alpha=1.0, line_search=True,
                                                             renormalize=True),
                    "M-ADMM, beta 5 (thesis)": ADMMScheme(graphs, p_t([p]), dbasis, t0, beta=5.0)}
+        print(f"p={p:<4} RMSR <= " + " ".join(f"{x:>7.0e}" for x in targets))
         for label, scheme in schemes.items():
-            stop = RMSRStop(graphs, p, target)
+            stop = RMSRStop(graphs, p, targets)
             tic = time.perf_counter()
             run(scheme, max_iter=cap, tol=0.0, progress=False, callbacks=[stop])
-            hit = f"{stop.hit:6d}" if stop.hit else f">{cap}"
-            print(f"p={p:<4} RMSR <= {target:.0e}: {label:34s} {hit} iterations ({time.perf_counter() - tic:.1f} s)")
+            hits = " ".join(f"{h:7d}" if h else f"{'>' + str(cap):>7s}" for h in stop.hits)
+            print(f"         {hits}  {label} ({time.perf_counter() - tic:.1f} s, best RMSR {stop.best:.1e})")
+
+
+class RMSRStop(Callback):
+    """Record the first iteration at which ``RMSR(psi_p^{-1}(t))`` is at or below each target
+    (checked every ``every`` iterations); stop once the smallest is reached."""
+
+    def __init__(self, graphs, p: float, targets, every: int = 25):
+        self.graphs, self.p, self.targets, self.every = graphs, p, targets, every
+        self.hits, self.best = [None] * len(targets), math.inf
+
+    def on_step(self, iteration, state, info):
+        if iteration % self.every:
+            return None
+        rmsr = float(ols_eigenvalue(self.graphs, psi_inv(state["t"], self.p), self.p)[1][0])
+        self.best = min(self.best, rmsr)
+        self.hits = [h or (iteration if rmsr <= x else None) for h, x in zip(self.hits, self.targets)]
+        return True if all(self.hits) else None
 
 
 def main() -> None:
@@ -206,8 +210,8 @@ def main() -> None:
                       + (f" (f2 vs the spec's corrected 0.129296: {abs(lam[0] / 0.129296 - 1):.3%})"
                          if math.isclose(p, 1.5) else ""))
     if args.only in (0, 3):
-        iterations_to_rmsr(square, ((1.8, 1e-5), (1.8, 1e-6), (1.5, 1e-3), (1.2, 1e-2)),
-                           500 if args.quick else 20000)
+        ladder = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7)
+        iterations_to_rmsr(square, ((1.8, ladder), (1.5, ladder), (1.2, ladder)), 500 if args.quick else 20000)
     if args.only in (0, 42):
         example2("sphere (Table 4.2)", sphere, (1, 5, 7), TABLE42, iters, level, args.step, methods, args.init,
                  args.n_starts)

@@ -82,5 +82,5 @@ class _BuildCOO(torch.autograd.Function):
         if G._nnz() == indices.shape[1] and torch.equal(G._indices(), indices):
             return None, G._values(), None
         mask = torch.sparse_coo_tensor(indices, torch.ones(indices.shape[1], dtype=G.dtype, device=G.device),
-                                       G.shape, is_coalesced=True)
+                                       G.shape, is_coalesced=True, check_invariants=False)
         return None, G.sparse_mask(mask)._values(), None

@@ -45,5 +45,5 @@ def gram(A: torch.Tensor, At: torch.Tensor | None = None) -> torch.Tensor:
     At = A.t().coalesce() if At is None else At.detach()
     H = torch.sparse.mm(At, A)
     if H.device.type != "cpu":
-        H = torch.sparse_coo_tensor(H._indices(), H._values(), H.shape)
+        H = torch.sparse_coo_tensor(H._indices(), H._values(), H.shape, check_invariants=False)
     return H.coalesce()

@@ -315,5 +315,5 @@ def add_diagonal(A: torch.Tensor, d: torch.Tensor | float, scale: torch.Tensor |
         return pattern_of(A).coo(values.index_add(0, on_diag, d))
     ar = torch.arange(n, device=A.device)
     merged = torch.sparse_coo_tensor(torch.cat([A.indices(), torch.stack([ar, ar])], 1),
-                                     torch.cat([values, d]), A.shape)
+                                     torch.cat([values, d]), A.shape, check_invariants=False)
     return merged.coalesce()
