@@ -72,14 +72,15 @@ class GaussNewtonScheme(Scheme):
     def item_index(self):
         return {"verts": self.vb}
 
-    def terms(self, verts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(B,) ``1/2 |r_free|^2`` and (B,) penalty per mesh (differentiable)."""
-        r = mve_residual(verts, self.enc)
+    def terms(self, verts: torch.Tensor, r: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B,) ``1/2 |r_free|^2`` and (B,) penalty per mesh (differentiable); ``r``: the residual
+        at ``verts`` when already computed."""
+        r = mve_residual(verts, self.enc) if r is None else r
         fid = verts.new_zeros(self.n_items).index_add_(0, self.vb, 0.5 * rowdot(r, r) * self.free)
         return fid, self.cons.penalty(verts, self.vb, self.n_items)
 
-    def energy(self, verts: torch.Tensor) -> torch.Tensor:
-        fid, pen = self.terms(verts)
+    def energy(self, verts: torch.Tensor, r: torch.Tensor | None = None) -> torch.Tensor:
+        fid, pen = self.terms(verts, r)
         return fid + pen
 
     def init(self):
@@ -88,11 +89,11 @@ class GaussNewtonScheme(Scheme):
         return {"verts": v, "energy": self.energy(v), "alpha": zeros,
                 "steepest": torch.zeros(self.n_items, dtype=torch.bool, device=v.device)}
 
-    def direction(self, verts: torch.Tensor) -> torch.Tensor:
-        """(V, 3) Gauss-Newton step ``p`` (zero on fixed rows)."""
+    def direction(self, verts: torch.Tensor, residual: torch.Tensor) -> torch.Tensor:
+        """(V, 3) Gauss-Newton step ``p`` (zero on fixed rows) at ``verts`` with residual (V, 3)."""
         if not self.free_ids.numel():
             return torch.zeros_like(verts)
-        r = mve_residual(verts, self.enc)[self.free_ids].reshape(-1)
+        r = residual[self.free_ids].reshape(-1)
         blocks = mve_ring_jacobian(verts, self.enc, "exact" if self.jacobian == "exact" else "frozen_normal")
         values = torch.cat([blocks.reshape(-1), blocks.new_ones(1)])
         J, Jt = values[self.j_index], values[self.jt_index]
@@ -127,9 +128,10 @@ class GaussNewtonScheme(Scheme):
         v, energy = state["verts"], state["energy"]
         with torch.enable_grad():
             x = v.detach().requires_grad_(True)
-            (grad,) = torch.autograd.grad(self.energy(x).sum(), x)
+            r = mve_residual(x, self.enc)
+            (grad,) = torch.autograd.grad(self.energy(x, r).sum(), x)
         grad = grad * self.free[:, None]
-        p = self.direction(v)
+        p = self.direction(v, r.detach())
         slope = item_sum(rowdot(p, grad), self.vb, self.n_items)
         grad_sq = item_sum(rowdot(grad, grad), self.vb, self.n_items)
         steepest = (slope >= 0) & (grad_sq > 0)  # frozen normals can miss descent: fall back
