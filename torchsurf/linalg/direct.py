@@ -5,8 +5,9 @@ Backends:
         analysis runs once per sparsity pattern (and mode); new values only redo the numeric
         factorization. Runs on the CPU. ``mode="supernodal"`` (default, LL^T with dense
         blocks) factors fastest when the fill is large; ``mode="simplicial"`` (LDL^T, checked
-        for ``D > 0``) factors moderate fill faster and solves a few right-hand sides about
-        2x faster: the choice for a factorization that serves many solves (a preconditioner).
+        for ``D > 0``; scikit-sparse 0.4, 0.5 keeps the supernodal factor) factors moderate fill
+        faster and solves a few right-hand sides about 2x faster: the choice for a factorization
+        that serves many solves (a preconditioner).
     ``"cholespy"``: CHOLMOD inside the cholespy wheel. Factors on the CPU and solves on the
         matrix's device (CPU or CUDA); every new matrix is analysed and factored from scratch.
     ``"superlu"``: scipy's SuperLU (LU with partial pivoting, COLAMD ordering): any nonsingular
@@ -160,10 +161,12 @@ class _Cholmod:
         cholmod = _cholmod()
         new_api = hasattr(cholmod, "CholeskyFactor")  # scikit-sparse >= 0.5
         S = pattern.csc(values.to(torch.float64), sparse_array=new_api)
+        if new_api:  # its simplicial factor's kind (LL^T or LDL^T) is not checked here: keep LL^T
+            mode = "supernodal"
         if mode not in pattern.symbolic:
             _count("analyses")
             # Supernodal factors are LL^T, which meets a non-positive pivot on an indefinite A
-            # (as cholespy does); the 0.4 API's simplicial factors are LDL^T, checked below.
+            # (as cholespy does); simplicial ones are LDL^T, checked below.
             pattern.symbolic[mode] = (cholmod.CholeskyFactor(S, supernodal_mode=mode) if new_api
                                       else cholmod.analyze(S, mode=mode))
         _count("factorizations")
@@ -174,7 +177,7 @@ class _Cholmod:
                 self._factor = pattern.symbolic[mode].cholesky(S)
         except cholmod.CholmodNotPositiveDefiniteError as e:
             raise _NotPositiveDefinite(str(e)) from None
-        if not new_api and mode == "simplicial":
+        if mode == "simplicial":
             d = self._factor.D()
             if not (d > 0).all():
                 raise _NotPositiveDefinite(f"LDL^T pivot {float(d.min()):.3g} <= 0")
