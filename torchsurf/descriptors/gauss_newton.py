@@ -58,12 +58,12 @@ class GaussNewtonScheme(Scheme):
         self.free = ~fixed
         self.free_ids = torch.nonzero(self.free).reshape(-1)
         free3 = self.free.repeat_interleave(3)
-        pattern, keep = jacobian_pattern(enc, jacobian)
+        pattern, position = jacobian_pattern(enc, jacobian)
         self.restrict = Restriction(pattern.indices, free3, free3)
         # J's and J^T's values are one gather each from the ring blocks (then a 1 for the
         # identity): mve_jacobian's assembly and the restriction folded into one index
-        source = torch.cat([keep.reshape(-1).nonzero()[:, 0], torch.full_like(
-            enc.rings.center, keep.numel()).repeat_interleave(3)])
+        one = 9 * enc.rings.neighbor.numel()
+        source = torch.cat([position, torch.full_like(enc.rings.center, one).repeat_interleave(3)])
         self.j_index = source[pattern.perm][self.restrict.keep]
         self.jt_index = self.j_index[self.restrict.perm]
         self.penalty_diag = cons.diagonal(fixed.shape[0], init)[self.free].repeat_interleave(3)

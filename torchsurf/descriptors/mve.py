@@ -185,21 +185,24 @@ def mve_ring_jacobian(verts: torch.Tensor, enc: MeanValueEncoding, kind: str = "
 
 
 def jacobian_pattern(enc: MeanValueEncoding, kind: str) -> tuple[Pattern, torch.Tensor]:
-    """(3V, 3V) pattern of :func:`mve_jacobian` (cached on ``enc``) and the (n, K, 3, 3) mask of
-    the ring-block entries it stores: all 9 (or the 3 diagonal ones for ``"block_diagonal"``)
-    of every real ring entry, in that order, then the identity of the interior rows."""
+    """(3V, 3V) pattern of :func:`mve_jacobian` (cached on ``enc``) and the flat positions, in
+    the (n, K, 3, 3) ring blocks, of the entries it stores: all 9 (or the 3 diagonal ones for
+    ``"block_diagonal"``) of every real ring entry, in that order, then the identity of the
+    interior rows."""
     diagonal_blocks = kind == "block_diagonal"
     key = "jacobian_diagonal" if diagonal_blocks else "jacobian_full"
     if key not in enc.cache:
         r = enc.rings
         a = torch.arange(3, device=r.center.device)
-        rows = (3 * r.center[:, None, None, None] + a[:, None]).expand(*r.neighbor.shape, 3, 3)
-        cols = (3 * r.neighbor[..., None, None] + a).expand(*r.neighbor.shape, 3, 3)
         entries = a[:, None] == a if diagonal_blocks else torch.ones(3, 3, dtype=torch.bool, device=a.device)
-        keep = r.mask[..., None, None] & entries
+        # flat positions and arithmetic, not boolean indexing (several times slower here)
+        position = (r.mask[..., None, None] & entries).reshape(-1).nonzero()[:, 0]
+        slot, a_, c = position // 9, position // 3 % 3, position % 3  # slot = i K + k
+        rows = 3 * r.center[slot // r.neighbor.shape[1]] + a_
+        cols = 3 * r.neighbor.reshape(-1)[slot] + c
         diag = (3 * r.center[:, None] + a).reshape(-1)
         n3 = 3 * enc.n_verts
-        enc.cache[key] = (entry_pattern(torch.cat([rows[keep], diag]), torch.cat([cols[keep], diag]), (n3, n3)), keep)
+        enc.cache[key] = (entry_pattern(torch.cat([rows, diag]), torch.cat([cols, diag]), (n3, n3)), position)
     return enc.cache[key]
 
 
@@ -218,6 +221,6 @@ def mve_jacobian(verts: torch.Tensor, enc: MeanValueEncoding, kind: str = "froze
     if kind not in JACOBIANS:
         raise InputError(f"mve_jacobian: kind must be one of {JACOBIANS}, got {kind!r}")
     blocks = mve_ring_jacobian(verts, enc, "exact" if kind == "exact" else "frozen_normal")
-    pattern, keep = jacobian_pattern(enc, kind)
+    pattern, position = jacobian_pattern(enc, kind)
     eye = blocks.new_ones(3 * enc.rings.center.shape[0])
-    return pattern.build(torch.cat([blocks[keep], eye]))
+    return pattern.build(torch.cat([blocks.reshape(-1)[position], eye]))

@@ -40,8 +40,10 @@ class SparsityPattern:
     @cached_property
     def transpose(self) -> tuple["SparsityPattern", torch.Tensor]:
         """The pattern of ``A^T`` and the permutation taking ``A``'s values to it."""
-        # Row-major sorted entries: a stable sort by column gives A^T's row-major order.
-        perm = torch.argsort(self.indices[1], stable=True)
+        # Row-major sorted entries: a stable sort by column gives A^T's row-major order (on
+        # int32 keys where they fit: twice as fast as on int64 on the CPU).
+        col = self.indices[1]
+        perm = torch.argsort(col.to(torch.int32) if self.shape[1] <= _INT32_MAX else col, stable=True)
         return SparsityPattern(self.indices[:, perm].flip(0), self.shape[::-1]), perm
 
     def csr(self, values: torch.Tensor) -> torch.Tensor:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from ..linalg.pattern import SparsityPattern
@@ -34,7 +35,11 @@ class Pattern:
 def entry_pattern(rows: torch.Tensor, cols: torch.Tensor, shape: tuple[int, int]) -> Pattern:
     """Pattern of the distinct entries ``(rows[k], cols[k])``; ``build(values)`` takes the
     values in that entry order."""
-    perm = torch.argsort(rows * shape[1] + cols)
+    keys = rows * shape[1] + cols
+    if keys.device.type == "cpu":  # numpy's stable sort uses the presorted runs: ~2x torch's here
+        perm = torch.from_numpy(np.argsort(keys.numpy(), kind="stable"))
+    else:
+        perm = torch.argsort(keys)
     return Pattern(SparsityPattern(torch.stack([rows[perm], cols[perm]]), shape), perm)
 
 
