@@ -74,8 +74,9 @@ def ring_normal(ring: torch.Tensor, mask: torch.Tensor, nxt: torch.Tensor) -> tu
     # several times faster on the CPU than sums over a trailing dimension of size 3
     m = mask.to(ring.dtype)
     count = m.sum(-1)
-    centroid = [(c * m).sum(-1) / count for c in ring.unbind(-1)]
-    qx, qy, qz = (c - l[..., None] for c, l in zip(ring.unbind(-1), centroid))
+    coords = ring.unbind(-1)
+    centroid = [(c * m).sum(-1) / count for c in coords]
+    qx, qy, qz = (c - l[..., None] for c, l in zip(coords, centroid))
     px, py, pz = (q.gather(-1, nxt) for q in (qx, qy, qz))
     area = ((qy * pz - qz * py).sum(-1), (qz * px - qx * pz).sum(-1), (qx * py - qy * px).sum(-1))
     length = _safe_sqrt(area[0] * area[0] + area[1] * area[1] + area[2] * area[2])

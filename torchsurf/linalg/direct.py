@@ -290,8 +290,7 @@ def _cholesky(backend: str, pattern: _Pattern, values: torch.Tensor, request: st
     return Factorization(backend, solver, pattern, values, request)
 
 
-def _build(pattern: _Pattern, values: torch.Tensor, backend: str, mode: str) -> Factorization:
-    request = f"{backend}/{mode}"
+def _build(pattern: _Pattern, values: torch.Tensor, backend: str, mode: str, request: str) -> Factorization:
     if backend in ("cholmod", "cholespy"):
         if not pattern.symmetric_values(values):
             raise InputError(f"backend={backend!r} needs a symmetric matrix and A is not "
@@ -328,13 +327,14 @@ def _factorize(A: torch.Tensor, backend: str, mode: str = "supernodal") -> Facto
         raise InputError("A is empty (0 x 0)")
     values = A.values().detach()
     pattern = _pattern(A.indices(), A.shape[0])
+    request = f"{backend}/{mode}"  # the cache key's backend part
     with _lock:
         for i, f in enumerate(_factors):
-            if f._matches(pattern, values, f"{backend}/{mode}"):
+            if f._matches(pattern, values, request):
                 _factors.append(_factors.pop(i))
                 _stats["hits"] += 1
                 return f
-    f = _build(pattern, values, backend, mode)
+    f = _build(pattern, values, backend, mode, request)
     with _lock:
         _factors.append(f)
         del _factors[:max(len(_factors) - CACHE_SIZE, 0)]
