@@ -128,10 +128,10 @@ def test_non_finite_input_and_iterates_raise(device):
 
     calls = []
 
-    def poisoned(X):  # call 1: initial residual; call 2: first iteration
+    def poisoned(X):  # call 1: the first iteration (x0 = 0 needs no initial residual product)
         calls.append(1)
         Y = A @ X
-        return Y * float("nan") if len(calls) == 2 else Y
+        return Y * float("nan") if len(calls) == 1 else Y
 
     for solver in (cg, bicgstab):
         calls.clear()
@@ -200,9 +200,15 @@ def test_callable_preconditioner_is_used(device):
     S = grid_laplacian(shift=0.0)
     B = rhs(S.shape[0], 2, device=device)
     exact = spl.factorized(S.tocsc())  # a perfect preconditioner: converges in one iteration
-    res = cg(from_scipy(S, device=device), B,
-             preconditioner=lambda R: torch.from_numpy(exact(R.cpu().numpy())).to(R.device))
+    calls = []
+
+    def apply(R):
+        calls.append(1)
+        return torch.from_numpy(exact(R.cpu().numpy())).to(R.device)
+
+    res = cg(from_scipy(S, device=device), B, preconditioner=apply)
     assert res.iterations.tolist() == [1, 1]
+    assert len(calls) == 1  # the first direction only: none after convergence
 
 
 def test_grouped_cg_equals_separate_block_solves(device):

@@ -67,7 +67,8 @@ class GaussNewtonScheme(Scheme):
         self.j_index = source[pattern.perm][self.restrict.keep]
         self.jt_index = self.j_index[self.restrict.perm]
         self.penalty_diag = cons.diagonal(fixed.shape[0], init)[self.free].repeat_interleave(3)
-        self.groups3 = self.vb[self.free_ids].repeat_interleave(3)  # per-mesh CG recurrences
+        # per-mesh CG recurrences (one mesh: the plain, cheaper reductions)
+        self.groups3 = self.vb[self.free_ids].repeat_interleave(3) if self.n_items > 1 else None
 
     def item_index(self):
         return {"verts": self.vb}

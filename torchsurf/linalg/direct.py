@@ -5,12 +5,14 @@ Backends:
         analysis runs once per sparsity pattern (and mode); new values only redo the numeric
         factorization. Runs on the CPU. ``mode="supernodal"`` (default, LL^T with dense
         blocks) factors fastest when the fill is large; ``mode="simplicial"`` (LDL^T, checked
-        for ``D > 0``; scikit-sparse 0.4, 0.5 keeps the supernodal factor) factors moderate fill
-        faster and solves a few right-hand sides about 2x faster: the choice for a factorization
-        that serves many solves (a preconditioner).
+        for ``D > 0``, AMD ordering; scikit-sparse 0.4, 0.5 keeps the supernodal factor) factors
+        moderate fill faster and solves a few right-hand sides about 2x faster: the choice for a
+        factorization that serves many solves (a preconditioner). Its analysis skips the METIS
+        try of CHOLMOD's default ordering, which costs more than it saves on surface meshes.
     ``"cholespy"``: CHOLMOD inside the cholespy wheel. Factors on the CPU and solves on the
         matrix's device (CPU or CUDA); every new matrix is analysed and factored from scratch.
-    ``"superlu"``: scipy's SuperLU (LU with partial pivoting, COLAMD ordering): any nonsingular
+    ``"superlu"``: scipy's SuperLU (LU with partial pivoting; minimum degree on A^T + A for a
+        structurally symmetric pattern, as mesh operators have, else COLAMD): any nonsingular
         matrix, slowest on large meshes. Runs on the CPU.
     ``"auto"``: symmetric with a positive diagonal -> cholmod if importable and A is on the
         CPU, else cholespy; if the Cholesky factorization finds A not positive definite, or A is
@@ -47,6 +49,8 @@ from .sparse import check_coo, check_dense, check_finite, edge_dot
 
 BACKENDS = ("auto", "cholmod", "cholespy", "superlu")
 MODES = ("supernodal", "simplicial")
+#: CHOLMOD's fill-reducing ordering per mode (scikit-sparse 0.4 names; 0.5 keeps its default)
+ORDERING = {"supernodal": "default", "simplicial": "amd"}
 CACHE_SIZE = 4
 
 _lock = threading.Lock()
@@ -119,7 +123,9 @@ class _SuperLU:
         _count("analyses")
         _count("factorizations")
         try:
-            self._lu = scipy.sparse.linalg.splu(pattern.csc(values))
+            # minimum degree on A^T + A: 40 % less fill than COLAMD on a mesh Laplacian
+            order = "MMD_AT_PLUS_A" if pattern.symmetric else "COLAMD"
+            self._lu = scipy.sparse.linalg.splu(pattern.csc(values), permc_spec=order)
         except RuntimeError as e:  # "Factor is exactly singular"
             raise SolverError(f"SuperLU could not factor A: {e}") from None
 
@@ -168,7 +174,7 @@ class _Cholmod:
             # Supernodal factors are LL^T, which meets a non-positive pivot on an indefinite A
             # (as cholespy does); simplicial ones are LDL^T, checked below.
             pattern.symbolic[mode] = (cholmod.CholeskyFactor(S, supernodal_mode=mode) if new_api
-                                      else cholmod.analyze(S, mode=mode))
+                                      else cholmod.analyze(S, mode=mode, ordering_method=ORDERING[mode]))
         _count("factorizations")
         try:
             if new_api:

@@ -211,13 +211,14 @@ def cg(A, B: torch.Tensor, x0: torch.Tensor | None = None, rtol: float = 1e-10,
     op, M, X = pb.op, pb.M, pb.X
     bnorm = dot(pb.B, pb.B).sqrt()
     tol = torch.clamp(rtol * bnorm, min=atol)
-    R = pb.B - op(X)
-    Z = M(R)
-    P = Z.clone()
-    rz = dot(R, Z)
+    R = pb.B.clone() if x0 is None else pb.B - op(X)
     active = dot(R, R).sqrt() > tol
     iters = torch.zeros_like(active, dtype=torch.int64)
     it, any_active = 0, bool(active.any())
+    if any_active:
+        Z = M(R)
+        P = Z.clone()
+        rz = dot(R, Z)
     while any_active and it < pb.maxiter:
         it += 1
         AP = op(P)
@@ -229,16 +230,22 @@ def cg(A, B: torch.Tensor, x0: torch.Tensor | None = None, rtol: float = 1e-10,
         iters += active
         curvature = active & (pAp <= 0)
         active = active & (rnorm > tol)
-        Z = M(R)
-        rz_new = dot(R, Z)
-        m_indefinite = active & (rz_new <= 0)
-        nonfinite = ~torch.isfinite(rnorm) | ~torch.isfinite(rz_new)
-        flags = torch.stack([curvature.any(), nonfinite.any(), m_indefinite.any(), active.any()])
-        bad_curvature, bad_value, bad_m, any_active = flags.tolist()  # one host sync per iteration
+        nonfinite = ~torch.isfinite(rnorm)
+        bad_curvature, bad_value, any_active = torch.stack(
+            [curvature.any(), nonfinite.any(), active.any()]).tolist()  # host sync
         if bad_curvature:
             cols = curvature.nonzero()[:, -1].tolist()
             raise SolverError(f"cg broke down at iteration {it}: p^T A p <= 0 in columns "
                               f"{format_indices(cols)}, so A is not symmetric positive definite")
+        if bad_value:
+            _raise_nonfinite("cg", it, nonfinite.reshape(-1, nonfinite.shape[-1]).any(0))
+        if not any_active:
+            break  # converged: no preconditioner application for a direction never taken
+        Z = M(R)
+        rz_new = dot(R, Z)
+        m_indefinite = active & (rz_new <= 0)
+        nonfinite = ~torch.isfinite(rz_new)
+        bad_value, bad_m = torch.stack([nonfinite.any(), m_indefinite.any()]).tolist()
         if bad_value:
             _raise_nonfinite("cg", it, nonfinite.reshape(-1, nonfinite.shape[-1]).any(0))
         if bad_m:
@@ -250,7 +257,8 @@ def cg(A, B: torch.Tensor, x0: torch.Tensor | None = None, rtol: float = 1e-10,
         rz = rz_new
     if groups is None:
         return _finish("cg", pb, X, iters, active, raise_on_fail)
-    rnorm = dot(pb.B - op(X), pb.B - op(X)).sqrt()
+    E = pb.B - op(X)
+    rnorm = dot(E, E).sqrt()
     residuals = torch.where(bnorm > 0, rnorm / bnorm.clamp(min=torch.finfo(rnorm.dtype).tiny), rnorm)
     if raise_on_fail and bool(active.any()):
         raise SolverError(f"cg did not converge within maxiter={pb.maxiter} iterations for "
@@ -292,7 +300,7 @@ def bicgstab(A, B: torch.Tensor, x0: torch.Tensor | None = None, rtol: float = 1
     pb = _setup(A, B, x0, rtol, atol, maxiter, preconditioner, spd=False)
     op, M, X, tol = pb.op, pb.M, pb.X, pb.tol
     eps = torch.finfo(X.dtype).eps
-    R = pb.B - op(X)
+    R = pb.B.clone() if x0 is None else pb.B - op(X)
     R_hat = R.clone()
     r_hat_norm = _norm(R_hat)
     P, V = torch.zeros_like(R), torch.zeros_like(R)

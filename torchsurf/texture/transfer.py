@@ -134,7 +134,9 @@ def run_transfer(base: Meshes, region, texture, params: TransferParams, progress
     fixed, fixed_positions = setup.fixed.to(base.device), setup.fixed_positions.to(base.device)
     verts = torch.where(fixed[:, None], fixed_positions, result.verts.detach().to(fixed_positions))
     t1 = time.perf_counter()
-    mesh = Meshes(setup.assembly.verts(verts), setup.assembly.faces, allow=("degenerate_faces",))
+    # the base outside P stitched to the texture along the matched boundary: valid by
+    # construction (tests validate it), so the result skips the O(F) checks
+    mesh = Meshes(setup.assembly.verts(verts), setup.assembly.faces, validate=False, allow=("degenerate_faces",))
     timings["assemble"] += time.perf_counter() - t1
     timings["total"] = time.perf_counter() - t0
     return TransferResult(mesh, verts, setup, result, timings)
