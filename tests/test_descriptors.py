@@ -364,6 +364,66 @@ def test_gauss_newton_gathers_the_restricted_jacobian(jacobian, device):
     assert torch.equal(J, full) and torch.equal(Jt, full.T)
 
 
+def _two_mesh_scheme(device, cons_mu=None):
+    meshes = [on(device, bumpy_grid(7, seed=0)), on(device, bumpy_grid(8, seed=3))]
+    m = Meshes([v for v, _ in meshes], [f for _, f in meshes])
+    enc = mean_value_encoding(m)
+    v = perturbed(m.verts_packed(), 0.02)
+    fixed = m.topology.is_boundary_vertex.clone()
+    fixed[torch.arange(0, fixed.shape[0], 7, device=fixed.device)] = True
+    soft = None
+    if cons_mu is not None:
+        index = torch.arange(3, fixed.shape[0], 5, device=device)
+        soft = SoftConstraints(index, m.verts_packed()[index], mu=cons_mu)
+    fixed, _, cons = check_dirichlet(m, fixed, m.verts_packed(), soft, "test")
+    return m, enc, v, fixed, cons
+
+
+def test_ring_preconditioner_factors_the_mean_value_system(device):
+    """M^-1 = (A_FF^T A_FF + mu S^T S)^-1 per coordinate, with A = I - W assembled densely here
+    from the encoding's ring weights (two meshes, soft constraints)."""
+    m, enc, v, fixed, cons = _two_mesh_scheme(device, cons_mu=3.0)
+    scheme = GaussNewtonScheme(enc, m, fixed, cons, v, "frozen_normal", 1e-4)
+    r = enc.rings
+    A = torch.eye(enc.n_verts, dtype=torch.float64, device=device)
+    A[r.center[:, None].expand_as(r.neighbor)[r.mask], r.neighbor[r.mask]] -= enc.weights[r.mask]
+    free = ~fixed
+    A_FF = A[free][:, free]
+    H = A_FF.T @ A_FF + torch.diag(cons.diagonal(fixed.shape[0], v)[free])
+    R = torch.randn(3 * int(free.sum()), 1, dtype=torch.float64, generator=torch.Generator().manual_seed(0)).to(device)
+    expected = torch.linalg.solve(H, R.reshape(-1, 3)).reshape(R.shape)
+    assert max_rel(scheme.ring_preconditioner()(R), expected) < 1e-10
+
+
+def test_gauss_newton_reuses_the_accepted_trial_exactly(device):
+    """Carrying the accepted line-search pass into the next step gives the same iterates, bit
+    for bit, as evaluating the new point afresh, with one pass fewer per carried iteration."""
+    from torchsurf.loop import run
+
+    m, enc, v, fixed, cons = _two_mesh_scheme(device, cons_mu=2.0)
+    passes = {}
+
+    class Counted(GaussNewtonScheme):
+        def evaluate(self, verts):
+            passes[self.name] = passes.get(self.name, 0) + 1
+            return super().evaluate(verts)
+
+    class Fresh(Counted):
+        def step(self, state, active):
+            self.carried = None
+            return super().step(state, active)
+
+    results = {}
+    for cls in (Counted, Fresh):
+        scheme = cls(enc, m, fixed, cons, v, "frozen_normal", 1e-4)
+        scheme.name = cls.__name__
+        results[cls.__name__] = run(scheme, max_iter=6, tol=0.0)
+    carried, fresh = results["Counted"], results["Fresh"]
+    assert torch.equal(carried.state["verts"], fresh.state["verts"])
+    assert torch.equal(carried.state["energy"], fresh.state["energy"])
+    assert 0 < passes["Fresh"] - passes["Counted"] <= 6  # not after a step the two meshes took apart
+
+
 def test_mve_decode_of_a_batch_equals_separate_decodes(device):
     meshes = [on(device, bumpy_grid(8, seed=0)), on(device, bumpy_grid(10, seed=3))]
     batch = Meshes([v for v, _ in meshes], [f for _, f in meshes])

@@ -10,10 +10,13 @@ gradient by autograd (the frozen-normal ``J^T r`` is only an approximation of it
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 
 from ..errors import InputError, format_indices
 from ..linalg import Restriction, SparseMatrix, add_diagonal, cg, factorize, gram
+from ..linalg.pattern import SparsityPattern
 from ..loop import Scheme, item_sum, run
 from ..ops.geometry import rowdot
 from ..structures.meshes import Meshes, check_meshes
@@ -22,8 +25,11 @@ from .decode import DecodeResult, energy_history, stop_measure
 from .mve import (
     JACOBIANS,
     MeanValueEncoding,
+    RingTerms,
+    frozen_normal_blocks,
     jacobian_pattern,
     mve_residual,
+    mve_residual_terms,
     mve_ring_jacobian,
 )
 
@@ -37,6 +43,17 @@ SHRINK = 0.5
 GN_SOLVERS = ("direct", "pcg")
 PCG_RTOL = 1e-6
 PCG_MAXITER = 200
+
+
+@dataclass(frozen=True)
+class _Pass:
+    """One differentiable evaluation at ``x`` (a leaf): residual (V, 3), energy (B,) with its
+    graph, and the ring terms of the frozen-normal Jacobian (``None`` for the exact one)."""
+
+    x: torch.Tensor
+    residual: torch.Tensor
+    energy: torch.Tensor
+    terms: RingTerms | None
 
 
 class GaussNewtonScheme(Scheme):
@@ -54,6 +71,7 @@ class GaussNewtonScheme(Scheme):
                  init: torch.Tensor, jacobian: str, armijo_c: float, gn_solver: str = "pcg"):
         self.enc, self.cons, self.init_verts, self.jacobian, self.c = enc, cons, init, jacobian, armijo_c
         self.gn_solver, self.preconditioner = gn_solver, None
+        self.carried: tuple[torch.Tensor, _Pass] | None = None  # the accepted trial's pass
         self.n_items, self.vb = len(meshes), meshes.vertex_batch
         self.free = ~fixed
         self.free_ids = torch.nonzero(self.free).reshape(-1)
@@ -90,12 +108,23 @@ class GaussNewtonScheme(Scheme):
         return {"verts": v, "energy": self.energy(v), "alpha": zeros,
                 "steepest": torch.zeros(self.n_items, dtype=torch.bool, device=v.device)}
 
-    def direction(self, verts: torch.Tensor, residual: torch.Tensor) -> torch.Tensor:
-        """(V, 3) Gauss-Newton step ``p`` (zero on fixed rows) at ``verts`` with residual (V, 3)."""
+    def evaluate(self, verts: torch.Tensor) -> _Pass:
+        """The differentiable :class:`_Pass` at ``verts`` (one decoder pass over the rings)."""
+        with torch.enable_grad():
+            x = verts.detach().requires_grad_(True)
+            r, terms = (mve_residual(x, self.enc), None) if self.jacobian == "exact" else mve_residual_terms(x, self.enc)
+            return _Pass(x, r, self.energy(x, r), terms)
+
+    def direction(self, verts: torch.Tensor, residual: torch.Tensor, terms: RingTerms | None = None) -> torch.Tensor:
+        """(V, 3) Gauss-Newton step ``p`` (zero on fixed rows) at ``verts`` with residual (V, 3);
+        ``terms``: that pass's ring terms (recomputed when ``None``)."""
         if not self.free_ids.numel():
             return torch.zeros_like(verts)
         r = residual[self.free_ids].reshape(-1)
-        blocks = mve_ring_jacobian(verts, self.enc, "exact" if self.jacobian == "exact" else "frozen_normal")
+        if terms is None:
+            blocks = mve_ring_jacobian(verts, self.enc, "exact" if self.jacobian == "exact" else "frozen_normal")
+        else:
+            blocks = frozen_normal_blocks(terms, self.enc)
         values = torch.cat([blocks.reshape(-1), blocks.new_ones(1)])
         J, Jt = values[self.j_index], values[self.jt_index]
         Jtm = SparseMatrix(self.restrict.t_pattern.csr(Jt))
@@ -115,24 +144,29 @@ class GaussNewtonScheme(Scheme):
         """Factorization of ``A_FF^T A_FF + mu S^T S`` with ``A = I - W`` the mean-value part of
         the residual (the Jacobian without its normal terms, the same for x, y and z): one
         system of the free-vertex count, applied to the three coordinates (built once per decode)."""
-        r, n = self.enc.rings, self.free.shape[0]
-        ids = self.free_ids
-        rows = torch.cat([r.center[:, None].expand_as(r.neighbor)[r.mask], ids])
-        cols = torch.cat([r.neighbor[r.mask], ids])
-        values = torch.cat([-self.enc.weights[r.mask], torch.ones_like(ids, dtype=self.enc.weights.dtype)])
-        A = torch.sparse_coo_tensor(torch.stack([rows, cols]), values, (n, n), check_invariants=False).coalesce()
-        A_FF, A_FFt = Restriction(A.indices(), self.free, self.free)(A)
+        # A_FF and its transpose are the x-x entries of J_FF's patterns, valued -w_ij (1 on the
+        # identity, the entry after the ring slots)
+        weights = torch.cat([-self.enc.weights.reshape(-1), self.enc.weights.new_ones(1)])
+        n = self.free_ids.numel()
+
+        def x_entries(pattern, index):
+            i, j = pattern.indices
+            keep = ((i % 3 == 0) & (j % 3 == 0)).nonzero()[:, 0]
+            return SparsityPattern(pattern.indices[:, keep] // 3, (n, n)).coo(weights[index[keep] // 9])
+
+        A_FF, A_FFt = x_entries(self.restrict.pattern, self.j_index), x_entries(self.restrict.t_pattern, self.jt_index)
         factor = factorize(add_diagonal(gram(A_FF, A_FFt), self.penalty_diag[::3]), mode="simplicial")
         return lambda R: factor.solve(R.reshape(-1, 3)).reshape(R.shape)
 
     def step(self, state, active):
         v, energy = state["verts"], state["energy"]
+        # the last line search's accepted pass is the pass at v: reuse its residual and graph
+        here = self.carried[1] if self.carried is not None and self.carried[0] is v else self.evaluate(v)
+        self.carried = None
         with torch.enable_grad():
-            x = v.detach().requires_grad_(True)
-            r = mve_residual(x, self.enc)
-            (grad,) = torch.autograd.grad(self.energy(x, r).sum(), x)
+            (grad,) = torch.autograd.grad(here.energy.sum(), here.x)
         grad = grad * self.free[:, None]
-        p = self.direction(v, r.detach())
+        p = self.direction(v, here.residual.detach(), here.terms)
         slope = item_sum(rowdot(p, grad), self.vb, self.n_items)
         grad_sq = item_sum(rowdot(grad, grad), self.vb, self.n_items)
         steepest = (slope >= 0) & (grad_sq > 0)  # frozen normals can miss descent: fall back
@@ -146,8 +180,13 @@ class GaussNewtonScheme(Scheme):
             if not bool(pending.any()):
                 break
             trial = v + (alpha * pending)[self.vb, None] * p
-            trial_energy = self.energy(trial)
+            attempt = self.evaluate(trial)
+            trial_energy = attempt.energy.detach()
             ok = pending & (trial_energy <= energy + self.c * alpha * slope)
+            if bool((ok == active).all() & (accepted == 0).all()):  # every active mesh takes this trial
+                self.carried = (trial, attempt)
+                new, new_energy, accepted = trial, torch.where(ok, trial_energy, energy), torch.where(ok, alpha, 0.0)
+                break
             new = torch.where(ok[self.vb, None], trial, new)
             new_energy = torch.where(ok, trial_energy, new_energy)
             accepted = torch.where(ok, alpha, accepted)

@@ -119,6 +119,15 @@ def _tangential_edges(ring: torch.Tensor, w: torch.Tensor, n: torch.Tensor):
     return u, (ex - height * nx, ey - height * ny, ez - height * nz)
 
 
+def _decode_parts(ring: torch.Tensor, ring_for_normal: torch.Tensor, w: torch.Tensor, b: torch.Tensor,
+                  mask: torch.Tensor, nxt: torch.Tensor):
+    """:func:`ring_decode` with the ring normals (..., 3) and tangential edges it computed."""
+    _, n = ring_normal(ring_for_normal, mask, nxt)
+    u, e = _tangential_edges(ring, w, n)
+    s = (w * b * _safe_sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])).sum(-1)
+    return torch.stack(u, -1) + s[..., None] * n, n, e
+
+
 def ring_decode(ring: torch.Tensor, ring_for_normal: torch.Tensor, w: torch.Tensor, b: torch.Tensor,
                 mask: torch.Tensor, nxt: torch.Tensor) -> torch.Tensor:
     """``F_i`` (1.38) of padded rings over any leading dims: ring (..., K, 3) -> (..., 3).
@@ -126,10 +135,7 @@ def ring_decode(ring: torch.Tensor, ring_for_normal: torch.Tensor, w: torch.Tens
     The normal comes from ``ring_for_normal`` (pass ``ring`` twice; a separate argument lets
     autograd hold the normal constant, the thesis' frozen-normal Jacobian).
     """
-    _, n = ring_normal(ring_for_normal, mask, nxt)
-    u, (ex, ey, ez) = _tangential_edges(ring, w, n)
-    s = (w * b * _safe_sqrt(ex * ex + ey * ey + ez * ez)).sum(-1)
-    return torch.stack(u, -1) + s[..., None] * n
+    return _decode_parts(ring, ring_for_normal, w, b, mask, nxt)[0]
 
 
 def mve_decoder(verts: torch.Tensor, enc: MeanValueEncoding) -> torch.Tensor:
@@ -139,14 +145,49 @@ def mve_decoder(verts: torch.Tensor, enc: MeanValueEncoding) -> torch.Tensor:
         verts: (V, 3) positions of the encoded batch's vertices (any, e.g. a decode iterate).
     """
     _check_verts(verts, enc, "mve_decoder")
+    return _decoder_pass(verts, enc)[0]
+
+
+def _decoder_pass(verts: torch.Tensor, enc: MeanValueEncoding):
+    """``F(V)`` (V, 3) with the ring normals and tangential edges of its rings."""
     r = enc.rings
     ring = gather_rows(verts, r.neighbor)
-    return verts.index_copy(0, r.center, ring_decode(ring, ring, enc.weights, enc.cotangents, r.mask, r.nxt))
+    F, n, e = _decode_parts(ring, ring, enc.weights, enc.cotangents, r.mask, r.nxt)
+    return verts.index_copy(0, r.center, F), n, e
 
 
 def mve_residual(verts: torch.Tensor, enc: MeanValueEncoding) -> torch.Tensor:
     """(V, 3) ``r = V - F(V)`` (3.20); exactly zero on non-interior rows; differentiable."""
     return verts - mve_decoder(verts, enc)
+
+
+@dataclass(frozen=True)
+class RingTerms:
+    """The ring normals ``n_i`` (n, 3) and tangential edges ``e_ij = N_i (u_i - v_j)`` (3
+    tensors (n, K)) of one decoder pass, detached: what the frozen-normal Jacobian reuses."""
+
+    normals: torch.Tensor
+    edges: tuple
+
+
+def mve_residual_terms(verts: torch.Tensor, enc: MeanValueEncoding) -> tuple[torch.Tensor, RingTerms]:
+    """:func:`mve_residual` (differentiable) and its :class:`RingTerms`, from one pass over the
+    rings (:func:`frozen_normal_blocks` then skips recomputing them)."""
+    _check_verts(verts, enc, "mve_residual_terms")
+    F, n, e = _decoder_pass(verts, enc)
+    return verts - F, RingTerms(n.detach(), tuple(c.detach() for c in e))
+
+
+def frozen_normal_blocks(terms: RingTerms, enc: MeanValueEncoding) -> torch.Tensor:
+    """(n, K, 3, 3) frozen-normal blocks of :func:`mve_ring_jacobian` from a pass's terms."""
+    w, b, e = enc.weights, enc.cotangents, terms.edges
+    length = _safe_sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+    inverse = torch.where(length > 0, 1 / length.clamp(min=torch.finfo(length.dtype).tiny), 0.0)
+    e_hat = [c * inverse for c in e]
+    q = [b * c - (w * b * c).sum(-1, keepdim=True) for c in e_hat]  # b_ij ê_ij - g_i
+    normal = terms.normals.unbind(-1)
+    rows = [torch.stack([w * (normal[a][:, None] * q[c] - float(a == c)) for c in range(3)], -1) for a in range(3)]
+    return torch.stack(rows, -2)
 
 
 def mve_ring_jacobian(verts: torch.Tensor, enc: MeanValueEncoding, kind: str = "frozen_normal",
@@ -175,13 +216,7 @@ def mve_ring_jacobian(verts: torch.Tensor, enc: MeanValueEncoding, kind: str = "
         return -dF.permute(0, 2, 1, 3)
     _, n = ring_normal(ring, r.mask, r.nxt)
     _, e = _tangential_edges(ring, w, n)
-    length = _safe_sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
-    inverse = torch.where(length > 0, 1 / length.clamp(min=torch.finfo(length.dtype).tiny), 0.0)
-    e_hat = [c * inverse for c in e]
-    q = [b * c - (w * b * c).sum(-1, keepdim=True) for c in e_hat]  # b_ij ê_ij - g_i
-    normal = n.unbind(-1)
-    rows = [torch.stack([w * (normal[a][:, None] * q[c] - float(a == c)) for c in range(3)], -1) for a in range(3)]
-    return torch.stack(rows, -2)
+    return frozen_normal_blocks(RingTerms(n, e), enc)
 
 
 def jacobian_pattern(enc: MeanValueEncoding, kind: str) -> tuple[Pattern, torch.Tensor]:
@@ -194,12 +229,13 @@ def jacobian_pattern(enc: MeanValueEncoding, kind: str) -> tuple[Pattern, torch.
     if key not in enc.cache:
         r = enc.rings
         a = torch.arange(3, device=r.center.device)
-        entries = a[:, None] == a if diagonal_blocks else torch.ones(3, 3, dtype=torch.bool, device=a.device)
+        # the stored (a, c) of a block, then every real slot (i K + k) broadcast against them:
         # flat positions and arithmetic, not boolean indexing (several times slower here)
-        position = (r.mask[..., None, None] & entries).reshape(-1).nonzero()[:, 0]
-        slot, a_, c = position // 9, position // 3 % 3, position % 3  # slot = i K + k
-        rows = 3 * r.center[slot // r.neighbor.shape[1]] + a_
-        cols = 3 * r.neighbor.reshape(-1)[slot] + c
+        entry = (a * 4) if diagonal_blocks else torch.arange(9, device=a.device)
+        slot = r.mask.reshape(-1).nonzero()[:, 0]
+        position = (9 * slot[:, None] + entry).reshape(-1)
+        rows = (3 * r.center[slot // r.neighbor.shape[1], None] + entry // 3).reshape(-1)
+        cols = (3 * r.neighbor.reshape(-1)[slot][:, None] + entry % 3).reshape(-1)
         diag = (3 * r.center[:, None] + a).reshape(-1)
         n3 = 3 * enc.n_verts
         enc.cache[key] = (entry_pattern(torch.cat([rows, diag]), torch.cat([cols, diag]), (n3, n3)), position)
