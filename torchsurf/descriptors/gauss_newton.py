@@ -123,10 +123,12 @@ class GaussNewtonScheme(Scheme):
         r = residual[self.free_ids].reshape(-1)
         if terms is None:
             blocks = mve_ring_jacobian(verts, self.enc, "exact" if self.jacobian == "exact" else "frozen_normal")
-        else:
-            blocks = frozen_normal_blocks(terms, self.enc)
-        values = torch.cat([blocks.reshape(-1), blocks.new_ones(1)])
-        J, Jt = values[self.j_index], values[self.jt_index]
+            values = torch.cat([blocks.reshape(-1), blocks.new_ones(1)])
+        else:  # the blocks written straight into the value buffer, its last entry the identity's 1
+            values = verts.new_empty(9 * self.enc.rings.neighbor.numel() + 1)
+            values[-1] = 1.0
+            frozen_normal_blocks(terms, self.enc, out=values[:-1].view(*self.enc.rings.neighbor.shape, 3, 3))
+        J, Jt = values.index_select(0, self.j_index), values.index_select(0, self.jt_index)
         Jtm = SparseMatrix(self.restrict.t_pattern.csr(Jt))
         g = Jtm.matmul(r) + self.cons.gradient(verts)[self.free_ids].reshape(-1)
         if self.gn_solver == "direct":
@@ -144,17 +146,21 @@ class GaussNewtonScheme(Scheme):
         """Factorization of ``A_FF^T A_FF + mu S^T S`` with ``A = I - W`` the mean-value part of
         the residual (the Jacobian without its normal terms, the same for x, y and z): one
         system of the free-vertex count, applied to the three coordinates (built once per decode)."""
-        # A_FF and its transpose are the x-x entries of J_FF's patterns, valued -w_ij (1 on the
-        # identity, the entry after the ring slots)
-        weights = torch.cat([-self.enc.weights.reshape(-1), self.enc.weights.new_ones(1)])
-        n = self.free_ids.numel()
-
-        def x_entries(pattern, index):
-            i, j = pattern.indices
-            keep = ((i % 3 == 0) & (j % 3 == 0)).nonzero()[:, 0]
-            return SparsityPattern(pattern.indices[:, keep] // 3, (n, n)).coo(weights[index[keep] // 9])
-
-        A_FF, A_FFt = x_entries(self.restrict.pattern, self.j_index), x_entries(self.restrict.t_pattern, self.jt_index)
+        r, n = self.enc.rings, self.free_ids.numel()
+        local = torch.full_like(self.free, -1, dtype=torch.long).index_copy_(
+            0, self.free_ids, torch.arange(n, device=self.free.device))  # free index, -1 if fixed
+        center = local[r.center]
+        # per ring: the free neighbours and the centre, sorted by column (rows are the centres,
+        # increasing): A_FF's row-major order without a global sort
+        cols = torch.cat([torch.where(r.mask, local[r.neighbor], -1), center[:, None]], 1)
+        values = torch.cat([-self.enc.weights, torch.ones_like(self.enc.weights[:, :1])], 1)
+        cols, order = torch.sort(torch.where(cols >= 0, cols, n), 1)
+        keep = (center[:, None] >= 0) & (cols < n)
+        rows = center[:, None].expand_as(cols)[keep]
+        pattern = SparsityPattern(torch.stack([rows, cols[keep]]), (n, n))
+        t_pattern, perm = pattern.transpose
+        values = values.gather(1, order)[keep]
+        A_FF, A_FFt = pattern.coo(values), t_pattern.coo(values[perm])
         factor = factorize(add_diagonal(gram(A_FF, A_FFt), self.penalty_diag[::3]), mode="simplicial")
         return lambda R: factor.solve(R.reshape(-1, 3)).reshape(R.shape)
 

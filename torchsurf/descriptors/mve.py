@@ -178,16 +178,21 @@ def mve_residual_terms(verts: torch.Tensor, enc: MeanValueEncoding) -> tuple[tor
     return verts - F, RingTerms(n.detach(), tuple(c.detach() for c in e))
 
 
-def frozen_normal_blocks(terms: RingTerms, enc: MeanValueEncoding) -> torch.Tensor:
-    """(n, K, 3, 3) frozen-normal blocks of :func:`mve_ring_jacobian` from a pass's terms."""
+def frozen_normal_blocks(terms: RingTerms, enc: MeanValueEncoding, out: torch.Tensor | None = None) -> torch.Tensor:
+    """(n, K, 3, 3) frozen-normal blocks of :func:`mve_ring_jacobian` from a pass's terms,
+    written into ``out`` when given (any (n, K, 3, 3) view, e.g. of a flat value buffer)."""
     w, b, e = enc.weights, enc.cotangents, terms.edges
     length = _safe_sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
     inverse = torch.where(length > 0, 1 / length.clamp(min=torch.finfo(length.dtype).tiny), 0.0)
     e_hat = [c * inverse for c in e]
     q = [b * c - (w * b * c).sum(-1, keepdim=True) for c in e_hat]  # b_ij ê_ij - g_i
     normal = terms.normals.unbind(-1)
-    rows = [torch.stack([w * (normal[a][:, None] * q[c] - float(a == c)) for c in range(3)], -1) for a in range(3)]
-    return torch.stack(rows, -2)
+    out = w.new_empty(w.shape + (3, 3)) if out is None else out
+    for a in range(3):
+        for c in range(3):
+            block = normal[a][:, None] * q[c]
+            torch.mul(w, block - 1 if a == c else block, out=out[..., a, c])
+    return out
 
 
 def mve_ring_jacobian(verts: torch.Tensor, enc: MeanValueEncoding, kind: str = "frozen_normal",
