@@ -262,6 +262,7 @@ def decode_mve(enc: MeanValueEncoding, meshes: Meshes, fixed: torch.Tensor, fixe
     init = torch.where(fixed[:, None], fixed_positions, init.detach().to(v))
     scheme = GaussNewtonScheme(enc, meshes, fixed, cons, init, jacobian, armijo_c, gn_solver)
     result = run(scheme, max_iter=max_iter, tol=tol, progress=progress)
+    scheme.carried = None  # the last trial's autograd graph
     verts = result.state["verts"]
     fid, pen = scheme.terms(verts)
     return DecodeResult(verts, result.iterations, result, energy_history(result), fid, pen, cons.mu)
