@@ -228,7 +228,7 @@ def decode_mve(enc: MeanValueEncoding, meshes: Meshes, fixed: torch.Tensor, fixe
         progress: show the loop's progress bar.
         gn_solver: ``"pcg"`` (default: CG to ``1e-6`` preconditioned by one factorization of the
             mean-value part ``(I - W)^T (I - W) + mu S^T S``; the thesis' steps up to that
-            tolerance, 10-15x faster on 65k unknowns) or ``"direct"`` (factorize every
+            tolerance, about 20x faster on 65k unknowns) or ``"direct"`` (factorize every
             iteration, as the thesis).
 
     Raises:
