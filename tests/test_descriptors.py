@@ -343,28 +343,9 @@ def test_pcg_gauss_newton_takes_the_direct_solver_steps(device):
         decode_mve(enc, m, fixed, v, gn_solver="lu")
 
 
-@pytest.mark.parametrize("jacobian", ["frozen_normal", "block_diagonal", "exact"])
-def test_gauss_newton_gathers_the_restricted_jacobian(jacobian, device):
-    """The scheme's one-gather J_FF and J_FF^T equal mve_jacobian restricted to the free rows
-    and columns (a batch of two meshes, extra interior vertices fixed)."""
-    meshes = [on(device, bumpy_grid(7, seed=0)), on(device, bumpy_grid(8, seed=3))]
-    m = Meshes([v for v, _ in meshes], [f for _, f in meshes])
-    enc = mean_value_encoding(m)
-    v = perturbed(m.verts_packed(), 0.02)
-    fixed = m.topology.is_boundary_vertex.clone()
-    fixed[torch.arange(0, fixed.shape[0], 7, device=fixed.device)] = True
-    fixed, _, cons = check_dirichlet(m, fixed, v, None, "test")
-    scheme = GaussNewtonScheme(enc, m, fixed, cons, v, jacobian, 1e-4)
-    blocks = mve_ring_jacobian(v, enc, "exact" if jacobian == "exact" else "frozen_normal")
-    values = torch.cat([blocks.reshape(-1), blocks.new_ones(1)])
-    free3 = (~fixed).repeat_interleave(3)
-    full = mve_jacobian(v, enc, jacobian).to_dense()[free3][:, free3]
-    J = scheme.restrict.pattern.coo(values[scheme.j_index]).to_dense()
-    Jt = scheme.restrict.t_pattern.coo(values[scheme.jt_index]).to_dense()
-    assert torch.equal(J, full) and torch.equal(Jt, full.T)
-
-
 def _two_mesh_scheme(device, cons_mu=None):
+    """Two bumpy grids, boundary and every 7th vertex fixed, perturbed start; soft constraints
+    on every 5th vertex with ``cons_mu``."""
     meshes = [on(device, bumpy_grid(7, seed=0)), on(device, bumpy_grid(8, seed=3))]
     m = Meshes([v for v, _ in meshes], [f for _, f in meshes])
     enc = mean_value_encoding(m)
@@ -377,6 +358,21 @@ def _two_mesh_scheme(device, cons_mu=None):
         soft = SoftConstraints(index, m.verts_packed()[index], mu=cons_mu)
     fixed, _, cons = check_dirichlet(m, fixed, m.verts_packed(), soft, "test")
     return m, enc, v, fixed, cons
+
+
+@pytest.mark.parametrize("jacobian", ["frozen_normal", "block_diagonal", "exact"])
+def test_gauss_newton_gathers_the_restricted_jacobian(jacobian, device):
+    """The scheme's one-gather J_FF and J_FF^T equal mve_jacobian restricted to the free rows
+    and columns (a batch of two meshes, extra interior vertices fixed)."""
+    m, enc, v, fixed, cons = _two_mesh_scheme(device)
+    scheme = GaussNewtonScheme(enc, m, fixed, cons, v, jacobian, 1e-4)
+    blocks = mve_ring_jacobian(v, enc, "exact" if jacobian == "exact" else "frozen_normal")
+    values = torch.cat([blocks.reshape(-1), blocks.new_ones(1)])
+    free3 = (~fixed).repeat_interleave(3)
+    full = mve_jacobian(v, enc, jacobian).to_dense()[free3][:, free3]
+    J = scheme.restrict.pattern.coo(values[scheme.j_index]).to_dense()
+    Jt = scheme.restrict.t_pattern.coo(values[scheme.jt_index]).to_dense()
+    assert torch.equal(J, full) and torch.equal(Jt, full.T)
 
 
 def test_ring_preconditioner_factors_the_mean_value_system(device):

@@ -167,7 +167,7 @@ class RingTerms:
     tensors (n, K)) of one decoder pass, detached: what the frozen-normal Jacobian reuses."""
 
     normals: torch.Tensor
-    edges: tuple
+    edges: tuple[torch.Tensor, torch.Tensor, torch.Tensor]
 
 
 def mve_residual_terms(verts: torch.Tensor, enc: MeanValueEncoding) -> tuple[torch.Tensor, RingTerms]:
