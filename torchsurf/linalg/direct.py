@@ -11,8 +11,7 @@ Backends:
         try of CHOLMOD's default ordering, which costs more than it saves on surface meshes.
     ``"cholespy"``: CHOLMOD inside the cholespy wheel. Factors on the CPU and solves on the
         matrix's device (CPU or CUDA); every new matrix is analysed and factored from scratch.
-    ``"superlu"``: scipy's SuperLU (LU with partial pivoting; minimum degree on A^T + A for a
-        structurally symmetric pattern, as mesh operators have, else COLAMD): any nonsingular
+    ``"superlu"``: scipy's SuperLU (LU with partial pivoting, COLAMD ordering): any nonsingular
         matrix, slowest on large meshes. Runs on the CPU.
     ``"auto"``: symmetric with a positive diagonal -> cholmod if importable and A is on the
         CPU, else cholespy; if the Cholesky factorization finds A not positive definite, or A is
@@ -123,9 +122,7 @@ class _SuperLU:
         _count("analyses")
         _count("factorizations")
         try:
-            # minimum degree on A^T + A: 40 % less fill than COLAMD on a mesh Laplacian
-            order = "MMD_AT_PLUS_A" if pattern.symmetric else "COLAMD"
-            self._lu = scipy.sparse.linalg.splu(pattern.csc(values), permc_spec=order)
+            self._lu = scipy.sparse.linalg.splu(pattern.csc(values))
         except RuntimeError as e:  # "Factor is exactly singular"
             raise SolverError(f"SuperLU could not factor A: {e}") from None
 
