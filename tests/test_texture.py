@@ -392,3 +392,18 @@ def test_parametric_examples_are_outward_and_dm_of_flat_texture_lies_on_the_surf
         dm = s.displacement_mapping(height_field_texture(torch.zeros(5, 7)), (-0.3, 0.3), (-0.2, 0.4))
         assert torch.allclose(dm[0], s.point(torch.tensor(-0.3).double(), torch.tensor(-0.2).double()))
         assert torch.allclose(dm[-1], s.point(torch.tensor(0.3).double(), torch.tensor(0.4).double()))
+
+
+def test_selected_vertices_from_mask_or_ids():
+    from torchsurf.texture.region import selected_vertices
+
+    mask = torch.tensor([True, False, False, True])
+    assert selected_vertices(mask, 4, "sel") is mask
+    assert torch.equal(selected_vertices(torch.tensor([3, 0, 3]), 4, "sel"), mask)
+    assert not selected_vertices(torch.tensor([], dtype=torch.long), 4, "sel").any()
+    with pytest.raises(InputError, match="one entry per vertex"):
+        selected_vertices(mask[:3], 4, "sel")
+    with pytest.raises(InputError, match=r"sel: vertex ids must lie in \[0, 4\), got \[0, 4\]"):
+        selected_vertices(torch.tensor([0, 4]), 4, "sel")
+    with pytest.raises(InputError, match="1-D integer vertex ids"):
+        selected_vertices(torch.tensor([0.0, 1.0]), 4, "sel")

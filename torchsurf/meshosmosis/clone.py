@@ -29,7 +29,7 @@ from ..ops.geometry import mean_edge_length
 from ..ops.graphs import mesh_graph
 from ..osmosis.graph import GraphOsmosisResult, evolve_graph
 from ..structures.meshes import Meshes, check_meshes
-from ..texture.region import Region, extract_region
+from ..texture.region import Region, extract_region, selected_vertices
 from .clone_align import align_patch, default_pair, oriented_loops
 from .clone_fields import (
     EXT,
@@ -76,23 +76,15 @@ class CloneResult:
 def _disk(mesh: Meshes, selection, what: str) -> Region:
     """The disk region of ``mesh`` a ``selection`` names: a Region, a (V,) bool vertex mask, a
     1-D tensor of vertex ids, or ``None`` (the whole mesh)."""
-    n = mesh.verts_packed().shape[0]
     if isinstance(selection, Region):
         return selection
     if selection is None:
-        mask = torch.ones(n, dtype=torch.bool)
+        mask = torch.ones(mesh.verts_packed().shape[0], dtype=torch.bool)
     else:
         sel = torch.as_tensor(selection).cpu()
-        if sel.dtype == torch.bool and sel.shape == (n,):
-            mask = sel
-        elif not sel.is_floating_point() and sel.dtype != torch.bool and sel.ndim == 1 and sel.numel():
-            if int(sel.min()) < 0 or int(sel.max()) >= n:
-                raise InputError(f"the {what} vertex ids must lie in [0, {n}), got [{int(sel.min())}, {int(sel.max())}]")
-            mask = torch.zeros(n, dtype=torch.bool)
-            mask[sel.long()] = True
-        else:
-            raise InputError(f"the {what} must be a ({n},) bool vertex mask or a non-empty 1-D tensor of vertex ids, "
-                             f"got {sel.dtype} {tuple(sel.shape)}")
+        if sel.dtype != torch.bool and not sel.numel():
+            raise InputError(f"the {what} vertex ids are empty")
+        mask = selected_vertices(sel, mesh.verts_packed().shape[0], f"the {what}")
     try:
         return extract_region(mesh, vertex_mask=mask)
     except MeshError as exc:

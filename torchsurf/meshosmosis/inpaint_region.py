@@ -14,7 +14,7 @@ from ..errors import InputError, MeshError, format_indices
 from ..structures.graphs import cut_vertices, hop_distance
 from ..structures.graphs import dilate as dilate_edges
 from ..structures.meshes import Meshes
-from ..texture.region import extract_region
+from ..texture.region import extract_region, selected_vertices
 
 
 def ring_distance(mesh: Meshes, seeds: torch.Tensor) -> torch.Tensor:
@@ -45,19 +45,8 @@ def check_roi(mesh: Meshes, roi, where: str = "inpaint_mesh") -> torch.Tensor:
         MeshError: ``problem="roi_on_border"`` (an ROI vertex on the border of an open mesh) or
             ``"roi_not_disk"`` (its closed star is not one disk: several parts, holes, pinches).
     """
-    n = mesh.verts_packed().shape[0]
-    r = torch.as_tensor(roi, device=mesh.device) if not isinstance(roi, torch.Tensor) else roi.to(mesh.device)
-    if r.dtype == torch.bool:
-        if r.shape != (n,):
-            raise InputError(f"{where}: an ROI mask must have one entry per vertex ({n}), got shape {tuple(r.shape)}")
-        mask = r
-    elif not r.dtype.is_floating_point and r.dim() == 1:
-        if r.numel() and (int(r.min()) < 0 or int(r.max()) >= n):
-            raise InputError(f"{where}: ROI vertex ids must lie in [0, {n})")
-        mask = torch.zeros(n, dtype=torch.bool, device=mesh.device).index_fill(0, r.long(), True)
-    else:
-        raise InputError(f"{where}: roi must be a ({n},) bool mask or 1-D integer vertex ids, got "
-                         f"{r.dtype} {tuple(r.shape)}")
+    roi = roi.to(mesh.device) if isinstance(roi, torch.Tensor) else torch.as_tensor(roi, device=mesh.device)
+    mask = selected_vertices(roi, mesh.verts_packed().shape[0], f"{where}: roi")
     if not bool(mask.any()):
         return mask
     topo = mesh.topology

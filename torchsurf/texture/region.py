@@ -41,6 +41,27 @@ def _as_mask(mask, n: int, what: str) -> torch.Tensor:
     return m
 
 
+def selected_vertices(selection, n: int, what: str) -> torch.Tensor:
+    """(n,) bool mask of a vertex selection: an (n,) bool mask (returned as is) or a 1-D tensor
+    of integer vertex ids, 0-based, on the selection's device.
+
+    Raises:
+        InputError: a mask of another length, another dtype or shape, ids outside ``[0, n)``
+            (``what`` names the selection in the message).
+    """
+    s = torch.as_tensor(selection)
+    if s.dtype == torch.bool:
+        if s.shape != (n,):
+            raise InputError(f"{what}: a vertex mask must have one entry per vertex ({n}), got shape {tuple(s.shape)}")
+        return s
+    if s.is_floating_point() or s.is_complex() or s.dim() != 1:
+        raise InputError(f"{what} must be a ({n},) bool vertex mask or 1-D integer vertex ids, got "
+                         f"{s.dtype} {tuple(s.shape)}")
+    if s.numel() and (int(s.min()) < 0 or int(s.max()) >= n):
+        raise InputError(f"{what}: vertex ids must lie in [0, {n}), got [{int(s.min())}, {int(s.max())}]")
+    return torch.zeros(n, dtype=torch.bool, device=s.device).index_fill(0, s.long(), True)
+
+
 def extract_region(base: Meshes, vertex_mask=None, face_mask=None) -> Region:
     """Extract ``P`` from exactly one of ``vertex_mask`` (V,) or ``face_mask`` (F,) bool.
 
