@@ -6,6 +6,7 @@ replaced when the caller says so.
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from contextlib import contextmanager
@@ -55,3 +56,10 @@ def atomic_path(path: str | os.PathLike, overwrite: bool = False,
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def write_json(path: str | os.PathLike, data, overwrite: bool = False) -> Path:
+    """Write ``data`` as indented JSON to ``path`` atomically (:func:`atomic_path`)."""
+    with atomic_path(path, overwrite=overwrite) as tmp:
+        tmp.write_text(json.dumps(data, indent=2))
+    return Path(path)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import torch
 
-from .atomic import atomic_path, check_output_path
+from .atomic import check_output_path, write_json
 from .config import read_yaml_mapping
 from .errors import InputError
 from .plot import plot_convergence, render_mean_curvature
@@ -109,8 +109,7 @@ def run_demo(out: str | Path = "out", config: str | Path | None = None, overwrit
                      title="ADMM restoration: energy (2.4) and relative change")
     noisy.save(out / "noisy.obj", overwrite=overwrite)
     result.meshes.save(out / "denoised.obj", overwrite=overwrite)
-    with atomic_path(out / "metrics.json", overwrite=overwrite) as tmp:
-        tmp.write_text(json.dumps(report, indent=2))
+    write_json(out / "metrics.json", report, overwrite=overwrite)
     if not quiet:
         print(json.dumps(report, indent=2))
         print(f"outputs in {out.resolve()}")

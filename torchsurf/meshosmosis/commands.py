@@ -13,12 +13,11 @@ Every output path is checked before any work and written atomically at the end.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import torch
 
-from ..atomic import atomic_path, check_output_paths
+from ..atomic import check_output_paths, write_json
 from ..config import parse_assignment
 from ..structures.io import read_index_mask
 from ..structures.meshes import Meshes
@@ -45,8 +44,7 @@ def run_command(args) -> None:
               "output": str(args.out), "params": {"config": args.config, **overrides}, **result.report()}
     result.mesh.save(paths[0], overwrite=args.overwrite)
     if args.report:
-        with atomic_path(args.report, overwrite=args.overwrite) as tmp:
-            tmp.write_text(json.dumps(report, indent=2))
+        write_json(args.report, report, overwrite=args.overwrite)
     if args.render:
         render(target, roi, result, args.render, args.overwrite)
     if not args.quiet:

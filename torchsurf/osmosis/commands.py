@@ -7,10 +7,9 @@ without ``--overwrite``) and written atomically at the end.
 
 from __future__ import annotations
 
-import json
 import time
 
-from ..atomic import atomic_path, check_output_paths
+from ..atomic import atomic_path, check_output_paths, write_json
 from ..config import parse_assignment
 from ..errors import InputError
 from .compact import compact_representation
@@ -87,8 +86,7 @@ def run_command(args) -> None:
     with atomic_path(paths[0], overwrite=args.overwrite) as tmp:
         write_image(tmp, out)
     if args.report:
-        with atomic_path(args.report, overwrite=args.overwrite) as tmp:
-            tmp.write_text(json.dumps(report, indent=2))
+        write_json(args.report, report, overwrite=args.overwrite)
     if args.render:
         shown = [] if mask is None else [~thicken(mask, params.thickening)]  # the set actually used
         tiles = [f] + shown + [out]

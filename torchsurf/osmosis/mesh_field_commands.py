@@ -7,14 +7,13 @@ vertex colours, clipped to ``[0, 1]``; one channel is written as grey).
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from ..atomic import atomic_path, check_output_paths
+from ..atomic import atomic_path, check_output_paths, write_json
 from ..config import parse_assignment
 from ..errors import InputError
 from ..structures.io import load_trimesh, read_index_mask
@@ -91,8 +90,7 @@ def run_mesh_field(args) -> None:
     if args.report:
         report = {"command": "osmosis mesh-field", "mesh": str(args.mesh), "field": str(args.field),
                   "shadow": args.shadow, "output": str(out), **result.report(), "seconds": seconds}
-        with atomic_path(args.report, overwrite=args.overwrite) as tmp:
-            tmp.write_text(json.dumps(report, indent=2))
+        write_json(args.report, report, overwrite=args.overwrite)
     if args.render:
         from ..plot import render_meshes
 

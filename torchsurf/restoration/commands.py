@@ -6,13 +6,12 @@ interrupted run (Ctrl-C) leaves nothing partial and an input is never overwritte
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
 import torch
 
-from ..atomic import atomic_path, check_output_paths
+from ..atomic import check_output_paths, write_json
 from ..config import parse_assignment
 from ..errors import InputError
 from ..plot import render_mean_curvature
@@ -67,8 +66,7 @@ def run_command(args) -> None:
             raise InputError(f"{args.reference}: {exc}") from None
     result.meshes.save(paths[0], overwrite=args.overwrite)
     if args.report:
-        with atomic_path(args.report, overwrite=args.overwrite) as tmp:
-            tmp.write_text(json.dumps(report, indent=2))
+        write_json(args.report, report, overwrite=args.overwrite)
     if args.render:
         render_mean_curvature([before, result.meshes], args.render, ["before", "after"], overwrite=args.overwrite)
     if not args.quiet:

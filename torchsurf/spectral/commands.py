@@ -9,13 +9,12 @@ checked before any work and written atomically at the end.
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_path, check_output_paths
+from ..atomic import atomic_path, check_output_paths, write_json
 from ..config import parse_assignment
 from ..structures.meshes import Meshes
 from .params import load_params
@@ -71,8 +70,7 @@ def run_command(args) -> None:
               "method": params.method, "weights": params.weights, "seconds": seconds,
               "segment_sizes": np.bincount(labels, minlength=params.k).tolist(), **eig}
     if args.report:
-        with atomic_path(args.report, overwrite=args.overwrite) as tmp:
-            tmp.write_text(json.dumps(report, indent=2))
+        write_json(args.report, report, overwrite=args.overwrite)
     if args.render:
         from ..plot import render_mesh
 
