@@ -83,6 +83,9 @@ def test_mesh_nonlocal_graph_approximates_laplace_beltrami():
     assert float((lap + 2 * x).norm(dim=1).pow(2).mean().sqrt()) < 0.3 * 2
     with pytest.raises(InputError, match="no neighbour"):
         mesh_nonlocal_graph(mesh, 1e-4)
+    two = Meshes([*icosphere(2)][:1] * 2, [icosphere(2)[1]] * 2)
+    with pytest.raises(InputError, match=r"no neighbour within eps \* support = 0\.0003"):  # per-mesh eps
+        mesh_nonlocal_graph(two, torch.tensor([0.5, 1e-4], dtype=torch.float64))
 
 
 def _coloured_sphere():

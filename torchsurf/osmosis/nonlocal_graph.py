@@ -97,7 +97,7 @@ def nonlocal_graph(points: Tensor, eps, cell, dim: int | None = None, support: f
     if bool((deg == 0).any()):
         lonely = (deg == 0).nonzero()[:5, 0].tolist()
         raise InputError(f"nonlocal_graph: points {lonely} have no neighbour within eps * support = "
-                         f"{eps * support:.4g}; raise eps")
+                         f"{float((scale * support)[owner[lonely]].max()):.4g}; raise eps")
     return Graphs(e.to(x.device), w.to(x.device), ptr.to(x.device))
 
 
