@@ -77,6 +77,20 @@ def test_auto_picks_cholesky_for_spd_and_lu_otherwise(device):
                                rtol=1e-10)
 
 
+def test_superlu_pivots_a_structurally_symmetric_matrix_without_diagonal(device):
+    """Zero diagonal blocks (a saddle-point-like [[0, B], [B^T, 0]] pattern plus noise): the LU
+    must pivot rows, also under the symmetric fill-reducing column order."""
+    rng = np.random.default_rng(0)
+    Bm = sp.random(30, 30, density=0.2, random_state=1) + sp.eye(30)
+    A = sp.bmat([[None, Bm], [Bm.T, None]]).tocsr()
+    A.data = A.data * rng.uniform(0.5, 2.0, A.nnz)  # numerically non-symmetric
+    B = rhs(A.shape[0], 2)
+    f = factorize(from_scipy(A, device=device), backend="superlu")
+    np.testing.assert_allclose(f.solve(B.to(device)).cpu().numpy(), spl.spsolve(A.tocsc(), B.numpy()), rtol=1e-9)
+    np.testing.assert_allclose(f.solve_transpose(B.to(device)).cpu().numpy(), spl.spsolve(A.T.tocsc(), B.numpy()),
+                               rtol=1e-9)
+
+
 def test_auto_falls_back_to_lu_for_symmetric_indefinite(device):
     S = grid_laplacian(shift=-1.0)  # positive diagonal, but eigenvalues on both sides of 0
     B = rhs(S.shape[0], 2)

@@ -11,8 +11,9 @@ Backends:
         try of CHOLMOD's default ordering, which costs more than it saves on surface meshes.
     ``"cholespy"``: CHOLMOD inside the cholespy wheel. Factors on the CPU and solves on the
         matrix's device (CPU or CUDA); every new matrix is analysed and factored from scratch.
-    ``"superlu"``: scipy's SuperLU (LU with partial pivoting, COLAMD ordering): any nonsingular
-        matrix, slowest on large meshes. Runs on the CPU.
+    ``"superlu"``: scipy's SuperLU (LU with partial pivoting; COLAMD ordering, or with
+        scikit-sparse 0.4 CHOLMOD's AMD ordering of a structurally symmetric pattern, about 2x
+        faster on mesh operators): any nonsingular matrix, slowest on large meshes. Runs on the CPU.
     ``"auto"``: symmetric with a positive diagonal -> cholmod if importable and A is on the
         CPU, else cholespy; if the Cholesky factorization finds A not positive definite, or A is
         not symmetric -> superlu. :attr:`Factorization.backend` says which one ran.
@@ -91,7 +92,7 @@ class _Pattern:
         t_pattern, self.perm = SparsityPattern(indices, (n, n)).transpose
         self.symmetric = torch.equal(t_pattern.indices, indices)
         self.diag = (indices[0] == indices[1]).nonzero()[:, 0]
-        self.symbolic = {}  # CHOLMOD analysis per mode, made by the first cholmod factorization
+        self.symbolic = {}  # CHOLMOD analysis per mode (and SuperLU's AMD order), made on first use
 
     def matches(self, indices: torch.Tensor, n: int) -> bool:
         return (self.n == n and self.indices.shape == indices.shape
@@ -121,14 +122,40 @@ class _SuperLU:
     def __init__(self, pattern: _Pattern, values: torch.Tensor):
         _count("analyses")
         _count("factorizations")
+        A = pattern.csc(values)
+        self._perm = _amd_order(pattern)
         try:
-            self._lu = scipy.sparse.linalg.splu(pattern.csc(values))
+            if self._perm is None:
+                self._lu = scipy.sparse.linalg.splu(A)
+            else:  # the symmetric AMD permutation, kept as the column order (rows still pivot)
+                self._lu = scipy.sparse.linalg.splu(A[self._perm][:, self._perm], permc_spec="NATURAL")
         except RuntimeError as e:  # "Factor is exactly singular"
             raise SolverError(f"SuperLU could not factor A: {e}") from None
 
     def __call__(self, B: torch.Tensor, transpose: bool) -> torch.Tensor:
-        X = self._lu.solve(B.cpu().numpy(), trans="T" if transpose else "N")
+        b, p = B.cpu().numpy(), self._perm
+        trans = "T" if transpose else "N"
+        if p is None:
+            X = self._lu.solve(b, trans=trans)
+        else:  # A[p][:, p] x[p] = b[p]
+            X = np.empty_like(b)
+            X[p] = self._lu.solve(np.ascontiguousarray(b[p]), trans=trans)
         return torch.from_numpy(X).to(device=B.device, dtype=B.dtype)
+
+
+def _amd_order(pattern: _Pattern) -> np.ndarray | None:
+    """CHOLMOD's AMD permutation of a structurally symmetric pattern, or ``None`` (not
+    symmetric, or no scikit-sparse 0.4): the column order SuperLU then keeps. On mesh operators
+    it factors about 2x faster than SuperLU's COLAMD (a 21,904-vertex grid: 0.055 s against
+    0.098 s; a 38,943-vertex icosphere cap: 0.23 s against 0.38 s), where SuperLU's own minimum
+    degree on ``A^T + A`` can be 50x slower."""
+    cholmod = _cholmod()
+    if not pattern.symmetric or cholmod is None or hasattr(cholmod, "CholeskyFactor"):
+        return None
+    if "amd" not in pattern.symbolic:
+        ones = torch.ones(pattern.indices.shape[1], dtype=torch.float64)
+        pattern.symbolic["amd"] = cholmod.analyze(pattern.csc(ones), mode="simplicial", ordering_method="amd").P()
+    return pattern.symbolic["amd"]
 
 
 class _Cholespy:
