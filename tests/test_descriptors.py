@@ -367,11 +367,14 @@ def test_gauss_newton_gathers_the_restricted_jacobian(jacobian, device):
     m, enc, v, fixed, cons = _two_mesh_scheme(device)
     scheme = GaussNewtonScheme(enc, m, fixed, cons, v, jacobian, 1e-4)
     blocks = mve_ring_jacobian(v, enc, "exact" if jacobian == "exact" else "frozen_normal")
-    values = torch.cat([blocks.reshape(-1), blocks.new_ones(1)])
+    values = torch.cat([blocks.reshape(-1), torch.eye(3).to(blocks).reshape(-1)])
     free3 = (~fixed).repeat_interleave(3)
     full = mve_jacobian(v, enc, jacobian).to_dense()[free3][:, free3]
-    J = scheme.restrict.pattern.coo(values[scheme.j_index]).to_dense()
-    Jt = scheme.restrict.t_pattern.coo(values[scheme.jt_index]).to_dense()
+    row, col = scheme.pattern.indices
+    keys = row * scheme.pattern.shape[1] + col
+    assert bool((keys[1:] > keys[:-1]).all())  # coalesced: unique, row-major
+    J = scheme.pattern.coo(values[scheme.j_index]).to_dense()
+    Jt = scheme.pattern.coo(values[scheme.jt_index]).to_dense()
     assert torch.equal(J, full) and torch.equal(Jt, full.T)
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import torch
 
 from ..errors import InputError, format_indices
-from ..linalg import Restriction, SparseMatrix, add_diagonal, cg, factorize, gram
+from ..linalg import SparseMatrix, add_diagonal, cg, factorize, gram
 from ..linalg.pattern import SparsityPattern
 from ..loop import Scheme, item_sum, run
 from ..ops.geometry import rowdot
@@ -26,8 +26,8 @@ from .mve import (
     JACOBIANS,
     MeanValueEncoding,
     RingTerms,
+    free_jacobian_layout,
     frozen_normal_blocks,
-    jacobian_pattern,
     mve_residual,
     mve_residual_terms,
     mve_ring_jacobian,
@@ -75,15 +75,9 @@ class GaussNewtonScheme(Scheme):
         self.n_items, self.vb = len(meshes), meshes.vertex_batch
         self.free = ~fixed
         self.free_ids = torch.nonzero(self.free).reshape(-1)
-        free3 = self.free.repeat_interleave(3)
-        pattern, position = jacobian_pattern(enc, jacobian)
-        self.restrict = Restriction(pattern.indices, free3, free3)
-        # J's and J^T's values are one gather each from the ring blocks (then a 1 for the
-        # identity): mve_jacobian's assembly and the restriction folded into one index
-        one = 9 * enc.rings.neighbor.numel()
-        source = torch.cat([position, torch.full_like(enc.rings.center, one).repeat_interleave(3)])
-        self.j_index = source[pattern.perm][self.restrict.keep]
-        self.jt_index = self.j_index[self.restrict.perm]
+        # J_FF's and J_FF^T's values are one gather each from the ring blocks (then a 1 for
+        # the identity), on one symmetric pattern
+        self.pattern, self.j_index, self.jt_index = free_jacobian_layout(enc, self.free, jacobian)
         self.penalty_diag = cons.diagonal(fixed.shape[0], init)[self.free].repeat_interleave(3)
         # per-mesh CG recurrences (one mesh: the plain, cheaper reductions)
         self.groups3 = self.vb[self.free_ids].repeat_interleave(3) if self.n_items > 1 else None
@@ -123,21 +117,21 @@ class GaussNewtonScheme(Scheme):
         r = residual[self.free_ids].reshape(-1)
         if terms is None:
             blocks = mve_ring_jacobian(verts, self.enc, "exact" if self.jacobian == "exact" else "frozen_normal")
-            values = torch.cat([blocks.reshape(-1), blocks.new_ones(1)])
-        else:  # the blocks written straight into the value buffer, its last entry the identity's 1
-            values = verts.new_empty(9 * self.enc.rings.neighbor.numel() + 1)
-            values[-1] = 1.0
-            frozen_normal_blocks(terms, self.enc, out=values[:-1].view(*self.enc.rings.neighbor.shape, 3, 3))
+            values = torch.cat([blocks.reshape(-1), torch.eye(3).to(blocks).reshape(-1)])
+        else:  # the blocks written straight into the value buffer, then the identity block
+            values = verts.new_empty(9 * self.enc.rings.neighbor.numel() + 9)
+            values[-9:] = torch.eye(3).to(values).reshape(-1)
+            frozen_normal_blocks(terms, self.enc, out=values[:-9].view(*self.enc.rings.neighbor.shape, 3, 3))
         J, Jt = values.index_select(0, self.j_index), values.index_select(0, self.jt_index)
-        Jtm = SparseMatrix(self.restrict.t_pattern.csr(Jt))
+        Jtm = SparseMatrix(self.pattern.csr(Jt))
         g = Jtm.matmul(r) + self.cons.gradient(verts)[self.free_ids].reshape(-1)
         if self.gn_solver == "direct":
-            H = gram(self.restrict.pattern.coo(J), self.restrict.t_pattern.coo(Jt))
+            H = gram(self.pattern.coo(J), self.pattern.coo(Jt))
             p = -factorize(add_diagonal(H, self.penalty_diag)).solve(g)
         else:
             if self.preconditioner is None:
                 self.preconditioner = self.ring_preconditioner()
-            Jm, d = SparseMatrix(self.restrict.pattern.csr(J)), self.penalty_diag[:, None]
+            Jm, d = SparseMatrix(self.pattern.csr(J)), self.penalty_diag[:, None]
             p = -cg(lambda X: Jtm.matmul(Jm.matmul(X)) + d * X, g[:, None], rtol=PCG_RTOL, maxiter=PCG_MAXITER,
                     preconditioner=self.preconditioner, raise_on_fail=False, groups=self.groups3).solution[:, 0]
         return torch.zeros_like(verts).index_copy(0, self.free_ids, p.reshape(-1, 3))

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import torch
 
 from ..errors import InputError, format_indices
+from ..linalg.pattern import SparsityPattern
 from ..ops.assembly import Pattern, entry_pattern
 from ..ops.geometry import _safe_norm, _safe_sqrt, gather_rows
 from ..structures.meshes import Meshes, check_meshes
@@ -245,6 +246,49 @@ def jacobian_pattern(enc: MeanValueEncoding, kind: str) -> tuple[Pattern, torch.
         n3 = 3 * enc.n_verts
         enc.cache[key] = (entry_pattern(torch.cat([rows, diag]), torch.cat([cols, diag]), (n3, n3)), position)
     return enc.cache[key]
+
+
+def free_jacobian_layout(enc: MeanValueEncoding, free: torch.Tensor,
+                         kind: str) -> tuple[SparsityPattern, torch.Tensor, torch.Tensor]:
+    """The (3F, 3F) pattern of :func:`mve_jacobian` restricted to the ``free`` (V,) bool
+    vertices (all interior; F of them, in id order) and two gathers from the value buffer (the
+    (n, K, 3, 3) ring blocks flattened, then the 3 x 3 identity flattened): ``J_FF``'s values
+    and ``J_FF^T``'s, both on that pattern.
+
+    The pattern is symmetric (``j`` is in ``i``'s ring exactly when ``i`` is in ``j``'s), so
+    ``J^T`` shares it: its entry ``(3j + c, 3i + a)`` is entry ``(c, a)`` of the twin block, on
+    the opposite half-edge. Built from per-ring sorts of at most ``K + 1`` columns: no sort of
+    the ~1M entries, no full pattern and no restriction of it.
+    """
+    r = enc.rings
+    n_rings, k = r.neighbor.shape
+    dev = r.center.device
+    rows = torch.nonzero(free[r.center]).reshape(-1)  # the free centres' rings, in id order
+    n = rows.numel()
+    local = torch.full(free.shape, -1, dtype=torch.long, device=dev).index_copy_(
+        0, r.center[rows], torch.arange(n, device=dev))  # free index, -1 if fixed
+    slot = rows[:, None] * k + torch.arange(k, device=dev)  # flat ring entries of those rows
+    # the twin of ring entry (i, j): the entry (j, i), found through the opposite half-edge
+    entry_of = torch.full((int(r.slot.max()) + 2 if r.slot.numel() else 0,), -1, dtype=torch.long, device=dev)
+    entry_of[r.slot[r.mask]] = torch.arange(n_rings * k, device=dev).reshape(n_rings, k)[r.mask]
+    twin = entry_of[r.slot.reshape(-1)[slot] ^ 1]
+    # per row: the free neighbours and the centre (its block: the identity after the rings)
+    cols = torch.cat([torch.where(r.mask[rows], local[r.neighbor[rows]], -1), torch.arange(n, device=dev)[:, None]], 1)
+    cols, order = torch.sort(torch.where(cols >= 0, cols, n), 1)
+    eye = slot.new_full((n, 1), n_rings * k)
+    block, block_t = (torch.cat([s, eye], 1).gather(1, order) for s in (slot, twin))
+    # entries (row i, coordinate a, sorted column t, coordinate c), row-major
+    a = torch.arange(3, device=dev)[None, :, None, None]
+    c = torch.arange(3, device=dev)[None, None, None, :]
+    real = (cols < n)[:, None, :, None]
+    stored = real & ((a == c) if kind == "block_diagonal" else (a == c) | (order != k)[:, None, :, None])
+    keep = stored.reshape(-1).nonzero()[:, 0]
+    row = torch.repeat_interleave(torch.arange(3 * n, device=dev), stored.sum((2, 3)).reshape(-1), output_size=keep.numel())
+    shape = (n, 3, k + 1, 3)
+    col = (3 * cols[:, None, :, None] + c).expand(shape).reshape(-1)[keep]
+    j_index = (9 * block[:, None, :, None] + 3 * a + c).reshape(-1)[keep]
+    jt_index = (9 * block_t[:, None, :, None] + 3 * c + a).reshape(-1)[keep]
+    return SparsityPattern(torch.stack([row, col]), (3 * n, 3 * n)), j_index, jt_index
 
 
 def mve_jacobian(verts: torch.Tensor, enc: MeanValueEncoding, kind: str = "frozen_normal") -> torch.Tensor:
