@@ -110,12 +110,13 @@ def fan_split(faces: torch.Tensor, verts: torch.Tensor, loop: torch.Tensor, poin
     """
     nxt = loop.roll(-1)
     edge_of = {(int(nxt[t]), int(loop[t])): t for t in range(loop.shape[0]) if points[t].numel()}
-    keep, fans, centroids = torch.ones(faces.shape[0], dtype=torch.bool), [], []
-    for fi, face in enumerate(faces.tolist()):
+    # the faces holding a refined half-edge, found in one pass before the per-face loop
+    n = int(max(faces.max(), loop.max())) + 1 if faces.numel() else 0
+    refined = torch.tensor([a * n + b for a, b in edge_of], dtype=torch.long)
+    touched = torch.isin(faces * n + faces.roll(-1, 1), refined).any(1)
+    keep, fans, centroids = ~touched, [], []
+    for face in faces[touched].tolist():
         split = [edge_of.get((face[c], face[(c + 1) % 3])) for c in range(3)]
-        if all(t is None for t in split):
-            continue
-        keep[fi] = False
         polygon = []
         for c in range(3):
             polygon.append(face[c])
