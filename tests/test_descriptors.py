@@ -17,11 +17,13 @@ from torchsurf.descriptors import (
     mve_decoder,
     mve_jacobian,
     mve_residual,
+    mve_residual_vjp,
     mve_ring_jacobian,
     normal_controlled_coordinates,
 )
 from torchsurf.descriptors.constraints import check_dirichlet
 from torchsurf.descriptors.gauss_newton import GaussNewtonScheme
+from torchsurf.descriptors.mve import mve_residual_terms
 from torchsurf.descriptors.weights import row_normalize
 from torchsurf.errors import InputError, SolverError
 from torchsurf.linalg import gram
@@ -277,6 +279,36 @@ def test_frozen_normal_closed_form_equals_autograd_with_the_normal_held(jac_setu
     assert (closed - auto).abs().max() < 1e-13
     # the frozen normal is an approximation (A5): d n_i / d V matters on a curved mesh
     assert (mve_ring_jacobian(x, enc, "exact") - closed).abs().max() > 1e-2
+
+
+def test_residual_vjp_is_the_exact_jacobian_transpose_product(jac_setup):
+    """The closed-form (dr/dV)^T c, normals' derivative included, equals autograd's product and
+    the central differences of <c, r>."""
+    enc, x, _ = jac_setup
+    c = torch.randn(x.shape, dtype=x.dtype, generator=torch.Generator().manual_seed(1)).to(x.device)
+    _, terms = mve_residual_terms(x, enc)
+    got = mve_residual_vjp(x, enc, terms, c)
+    y = x.clone().requires_grad_(True)
+    (auto,) = torch.autograd.grad((mve_residual(y, enc) * c).sum(), y)
+    assert (got - auto).abs().max() < 1e-13 * auto.abs().max()
+    h, g = 1e-6, torch.Generator().manual_seed(2)
+    for _ in range(3):
+        d = torch.randn(x.shape, dtype=x.dtype, generator=g).to(x.device)
+        fd = ((mve_residual(x + h * d, enc) - mve_residual(x - h * d, enc)) * c).sum() / (2 * h)
+        assert abs(float(fd - (got * d).sum())) < 1e-7 * float(got.abs().sum())
+
+
+@pytest.mark.parametrize("jacobian", ["frozen_normal", "block_diagonal"])
+def test_gauss_newton_gradient_is_autograds(jacobian, device):
+    """The scheme's closed-form grad E (fidelity of the free rows plus the soft constraints)
+    equals autograd's on a two-mesh batch with interior vertices fixed."""
+    m, enc, v, fixed, cons = _two_mesh_scheme(device, cons_mu=2.0)
+    scheme = GaussNewtonScheme(enc, m, fixed, cons, v, jacobian, 1e-4)
+    here = scheme.evaluate(v)
+    y = v.clone().requires_grad_(True)
+    (auto,) = torch.autograd.grad(scheme.energy(y).sum(), y)
+    got = scheme.gradient(here, scheme.jacobian_values(here))
+    assert (got - auto * (~fixed)[:, None]).abs().max() < 1e-13 * auto.abs().max()
 
 
 @pytest.mark.parametrize("kind", ["frozen_normal", "exact", "block_diagonal"])

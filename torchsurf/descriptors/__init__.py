@@ -29,6 +29,7 @@ from .mve import (
     mve_decoder,
     mve_jacobian,
     mve_residual,
+    mve_residual_vjp,
     mve_ring_jacobian,
 )
 from .ncc import NormalControlledCoordinates, normal_controlled_coordinates
@@ -51,6 +52,7 @@ __all__ = [
     "mve_decoder",
     "mve_jacobian",
     "mve_residual",
+    "mve_residual_vjp",
     "mve_ring_jacobian",
     "normal_controlled_coordinates",
 ]

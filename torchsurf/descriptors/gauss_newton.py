@@ -5,7 +5,8 @@ free vertices. Each iteration solves the SPD system
 ``(J^T J + mu S^T S) p = -(J^T r + mu S^T (S V - v̄))`` (free rows and columns of the chosen
 Jacobian; one CHOLMOD factorization for the whole block-diagonal batch), then backtracks per
 mesh from ``alpha = 1`` until ``E(V + alpha p) <= E(V) + c alpha p^T grad E(V)``, with the exact
-gradient by autograd (the frozen-normal ``J^T r`` is only an approximation of it).
+gradient (the frozen-normal ``J^T r`` is only an approximation of it): in closed form
+(:func:`~torchsurf.descriptors.mve.mve_residual_vjp`), by autograd for the exact Jacobian.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from .mve import (
     frozen_normal_blocks,
     mve_residual,
     mve_residual_terms,
+    mve_residual_vjp,
     mve_ring_jacobian,
 )
 
@@ -51,8 +53,9 @@ PCG_MAXITER = 200
 
 @dataclass(frozen=True)
 class _Pass:
-    """One differentiable evaluation at ``x`` (a leaf): residual (V, 3), energy (B,) with its
-    graph, and the ring terms of the frozen-normal Jacobian (``None`` for the exact one)."""
+    """One evaluation at ``x``: residual (V, 3), energy (B,) and the ring terms of the
+    frozen-normal Jacobian; for the exact Jacobian instead (``terms`` ``None``) ``x`` is a leaf
+    and the energy carries its autograd graph."""
 
     x: torch.Tensor
     residual: torch.Tensor
@@ -107,25 +110,49 @@ class GaussNewtonScheme(Scheme):
                 "steepest": torch.zeros(self.n_items, dtype=torch.bool, device=v.device)}
 
     def evaluate(self, verts: torch.Tensor) -> _Pass:
-        """The differentiable :class:`_Pass` at ``verts`` (one decoder pass over the rings)."""
-        with torch.enable_grad():
-            x = verts.detach().requires_grad_(True)
-            r, terms = (mve_residual(x, self.enc), None) if self.jacobian == "exact" else mve_residual_terms(x, self.enc)
-            return _Pass(x, r, self.energy(x, r), terms)
+        """The :class:`_Pass` at ``verts`` (one decoder pass over the rings); with its autograd
+        graph for the exact Jacobian only, whose gradient autograd takes."""
+        if self.jacobian == "exact":
+            with torch.enable_grad():
+                x = verts.detach().requires_grad_(True)
+                r = mve_residual(x, self.enc)
+                return _Pass(x, r, self.energy(x, r), None)
+        with torch.no_grad():
+            r, terms = mve_residual_terms(verts, self.enc)
+            return _Pass(verts, r, self.energy(verts, r), terms)
 
-    def direction(self, verts: torch.Tensor, residual: torch.Tensor, terms: RingTerms | None = None) -> torch.Tensor:
-        """(V, 3) Gauss-Newton step ``p`` (zero on fixed rows) at ``verts`` with residual (V, 3);
-        ``terms``: that pass's ring terms (recomputed when ``None``)."""
+    def jacobian_values(self, here: _Pass) -> torch.Tensor:
+        """The value buffer at the pass's point: the (n, K, 3, 3) ring blocks of the exact or the
+        frozen-normal Jacobian (the block-diagonal one gathers from the latter), flattened, then
+        the identity block."""
+        shape = (*self.enc.rings.neighbor.shape, 3, 3)
+        values = here.x.new_empty(9 * self.enc.rings.neighbor.numel() + 9)
+        values[-9:] = torch.eye(3).to(values).reshape(-1)
+        blocks = values[:-9].view(shape)
+        if here.terms is None:
+            blocks.copy_(mve_ring_jacobian(here.x.detach(), self.enc, "exact"))
+        else:  # written straight into the buffer
+            frozen_normal_blocks(here.terms, self.enc, out=blocks)
+        return values
+
+    def gradient(self, here: _Pass, values: torch.Tensor) -> torch.Tensor:
+        """(V, 3) exact ``grad E`` at the pass's point, zero on fixed rows: autograd for the exact
+        Jacobian, else the closed-form product with the frozen blocks plus the normals' part."""
+        if here.terms is None:
+            with torch.enable_grad():
+                (grad,) = torch.autograd.grad(here.energy.sum(), here.x)
+        else:
+            blocks = values[:-9].view(*self.enc.rings.neighbor.shape, 3, 3)
+            grad = mve_residual_vjp(here.x, self.enc, here.terms, here.residual * self.free[:, None], blocks)
+            grad = grad + self.cons.gradient(here.x)
+        return grad * self.free[:, None]
+
+    def direction(self, verts: torch.Tensor, residual: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
+        """(V, 3) Gauss-Newton step ``p`` (zero on fixed rows) at ``verts`` with residual (V, 3)
+        and the Jacobian's :meth:`jacobian_values` there."""
         if not self.free_ids.numel():
             return torch.zeros_like(verts)
         r = residual[self.free_ids].reshape(-1)
-        if terms is None:
-            blocks = mve_ring_jacobian(verts, self.enc, "exact" if self.jacobian == "exact" else "frozen_normal")
-            values = torch.cat([blocks.reshape(-1), torch.eye(3).to(blocks).reshape(-1)])
-        else:  # the blocks written straight into the value buffer, then the identity block
-            values = verts.new_empty(9 * self.enc.rings.neighbor.numel() + 9)
-            values[-9:] = torch.eye(3).to(values).reshape(-1)
-            frozen_normal_blocks(terms, self.enc, out=values[:-9].view(*self.enc.rings.neighbor.shape, 3, 3))
         J, Jt = values.index_select(0, self.j_index), values.index_select(0, self.jt_index)
         Jtm = SparseMatrix(self.pattern.csr(Jt))
         g = Jtm.matmul(r) + self.cons.gradient(verts)[self.free_ids].reshape(-1)
@@ -167,10 +194,9 @@ class GaussNewtonScheme(Scheme):
         # the last line search's accepted pass is the pass at v: reuse its residual and graph
         here = self.carried[1] if self.carried is not None and self.carried[0] is v else self.evaluate(v)
         self.carried = None
-        with torch.enable_grad():
-            (grad,) = torch.autograd.grad(here.energy.sum(), here.x)
-        grad = grad * self.free[:, None]
-        p = self.direction(v, here.residual.detach(), here.terms)
+        values = self.jacobian_values(here)
+        grad = self.gradient(here, values)
+        p = self.direction(v, here.residual.detach(), values)
         slope = item_sum(rowdot(p, grad), self.vb, self.n_items)
         grad_sq = item_sum(rowdot(grad, grad), self.vb, self.n_items)
         steepest = (slope >= 0) & (grad_sq > 0)  # frozen normals can miss descent: fall back
@@ -260,7 +286,7 @@ def decode_mve(enc: MeanValueEncoding, meshes: Meshes, fixed: torch.Tensor, fixe
     init = torch.where(fixed[:, None], fixed_positions, init.detach().to(v))
     scheme = GaussNewtonScheme(enc, meshes, fixed, cons, init, jacobian, armijo_c, gn_solver)
     result = run(scheme, max_iter=max_iter, tol=tol, progress=progress)
-    scheme.carried = None  # the last trial's autograd graph
+    scheme.carried = None  # the last trial's pass (with the exact Jacobian, its autograd graph)
     verts = result.state["verts"]
     fid, pen = scheme.terms(verts)
     return DecodeResult(verts, result.iterations, result, energy_history(result), fid, pen, cons.mu)

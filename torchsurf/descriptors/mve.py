@@ -24,7 +24,13 @@ from ..linalg.pattern import SparsityPattern
 from ..ops.assembly import Pattern, entry_pattern
 from ..ops.geometry import _safe_norm, _safe_sqrt, gather_rows
 from ..structures.meshes import Meshes, check_meshes
-from .rings import PaddedRings, closed_ring_vertices, padded_rings, ring_normal
+from .rings import (
+    PaddedRings,
+    closed_ring_vertices,
+    padded_rings,
+    ring_normal,
+    ring_normal_parts,
+)
 from .weights import projected_mean_value_weights, row_normalize
 
 JACOBIANS = ("frozen_normal", "exact", "block_diagonal")
@@ -110,23 +116,43 @@ def _check_verts(verts: torch.Tensor, enc: MeanValueEncoding, where: str) -> Non
 
 
 def _tangential_edges(ring: torch.Tensor, w: torch.Tensor, n: torch.Tensor):
-    """``u_i = sum_k w_ik v_k`` (3 tensors (...,)) and ``e_ij = N_i (u_i - v_j)`` (3 tensors
-    (..., K)) of padded rings, per coordinate (see :func:`~torchsurf.descriptors.rings.ring_normal`)."""
+    """``u_i = sum_k w_ik v_k`` (3 tensors (...,)), ``e_ij = N_i (u_i - v_j)`` (3 tensors
+    (..., K)) and the heights ``<u_i - v_j, n_i>`` (..., K) of padded rings, per coordinate (see
+    :func:`~torchsurf.descriptors.rings.ring_normal`)."""
     x, y, z = ring.unbind(-1)
     nx, ny, nz = (c[..., None] for c in n.unbind(-1))
     u = [(w * c).sum(-1) for c in (x, y, z)]
     ex, ey, ez = u[0][..., None] - x, u[1][..., None] - y, u[2][..., None] - z
     height = ex * nx + ey * ny + ez * nz
-    return u, (ex - height * nx, ey - height * ny, ez - height * nz)
+    return u, (ex - height * nx, ey - height * ny, ez - height * nz), height
+
+
+@dataclass(frozen=True)
+class RingTerms:
+    """What one decoder pass computed per ring: the normals ``n_i`` (n, 3), the tangential
+    edges ``e_ij = N_i (u_i - v_j)`` (3 tensors (n, K)), the heights ``h_ij = <u_i - v_j, n_i>``
+    (n, K), the offsets ``s_i = sum_j w_ij b_ij |e_ij|`` (n,) and the lengths ``|m_i|`` (n,) of
+    the unnormalised normals (1.34). The frozen-normal Jacobian and :func:`mve_residual_vjp`
+    reuse them."""
+
+    normals: torch.Tensor
+    edges: tuple[torch.Tensor, torch.Tensor, torch.Tensor]
+    heights: torch.Tensor
+    offsets: torch.Tensor
+    areas: torch.Tensor
+
+    def detach(self) -> RingTerms:
+        return RingTerms(self.normals.detach(), tuple(c.detach() for c in self.edges), self.heights.detach(),
+                         self.offsets.detach(), self.areas.detach())
 
 
 def _decode_parts(ring: torch.Tensor, ring_for_normal: torch.Tensor, w: torch.Tensor, b: torch.Tensor,
-                  mask: torch.Tensor, nxt: torch.Tensor):
-    """:func:`ring_decode` with the ring normals (..., 3) and tangential edges it computed."""
-    _, n = ring_normal(ring_for_normal, mask, nxt)
-    u, e = _tangential_edges(ring, w, n)
+                  mask: torch.Tensor, nxt: torch.Tensor) -> tuple[torch.Tensor, RingTerms]:
+    """:func:`ring_decode` with the :class:`RingTerms` of its rings."""
+    _, n, area = ring_normal_parts(ring_for_normal, mask, nxt)
+    u, e, h = _tangential_edges(ring, w, n)
     s = (w * b * _safe_sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])).sum(-1)
-    return torch.stack(u, -1) + s[..., None] * n, n, e
+    return torch.stack(u, -1) + s[..., None] * n, RingTerms(n, e, h, s, area)
 
 
 def ring_decode(ring: torch.Tensor, ring_for_normal: torch.Tensor, w: torch.Tensor, b: torch.Tensor,
@@ -149,12 +175,12 @@ def mve_decoder(verts: torch.Tensor, enc: MeanValueEncoding) -> torch.Tensor:
     return _decoder_pass(verts, enc)[0]
 
 
-def _decoder_pass(verts: torch.Tensor, enc: MeanValueEncoding):
-    """``F(V)`` (V, 3) with the ring normals and tangential edges of its rings."""
+def _decoder_pass(verts: torch.Tensor, enc: MeanValueEncoding) -> tuple[torch.Tensor, RingTerms]:
+    """``F(V)`` (V, 3) with the :class:`RingTerms` of its rings."""
     r = enc.rings
     ring = gather_rows(verts, r.neighbor)
-    F, n, e = _decode_parts(ring, ring, enc.weights, enc.cotangents, r.mask, r.nxt)
-    return verts.index_copy(0, r.center, F), n, e
+    F, terms = _decode_parts(ring, ring, enc.weights, enc.cotangents, r.mask, r.nxt)
+    return verts.index_copy(0, r.center, F), terms
 
 
 def mve_residual(verts: torch.Tensor, enc: MeanValueEncoding) -> torch.Tensor:
@@ -162,21 +188,13 @@ def mve_residual(verts: torch.Tensor, enc: MeanValueEncoding) -> torch.Tensor:
     return verts - mve_decoder(verts, enc)
 
 
-@dataclass(frozen=True)
-class RingTerms:
-    """The ring normals ``n_i`` (n, 3) and tangential edges ``e_ij = N_i (u_i - v_j)`` (3
-    tensors (n, K)) of one decoder pass, detached: what the frozen-normal Jacobian reuses."""
-
-    normals: torch.Tensor
-    edges: tuple[torch.Tensor, torch.Tensor, torch.Tensor]
-
-
 def mve_residual_terms(verts: torch.Tensor, enc: MeanValueEncoding) -> tuple[torch.Tensor, RingTerms]:
-    """:func:`mve_residual` (differentiable) and its :class:`RingTerms`, from one pass over the
-    rings (:func:`frozen_normal_blocks` then skips recomputing them)."""
+    """:func:`mve_residual` (differentiable) and its :class:`RingTerms` (detached), from one
+    pass over the rings (:func:`frozen_normal_blocks` and :func:`mve_residual_vjp` then skip
+    recomputing them)."""
     _check_verts(verts, enc, "mve_residual_terms")
-    F, n, e = _decoder_pass(verts, enc)
-    return verts - F, RingTerms(n.detach(), tuple(c.detach() for c in e))
+    F, terms = _decoder_pass(verts, enc)
+    return verts - F, terms.detach()
 
 
 def frozen_normal_blocks(terms: RingTerms, enc: MeanValueEncoding, out: torch.Tensor | None = None) -> torch.Tensor:
@@ -194,6 +212,48 @@ def frozen_normal_blocks(terms: RingTerms, enc: MeanValueEncoding, out: torch.Te
             block = normal[a][:, None] * q[c]
             torch.mul(w, block - 1 if a == c else block, out=out[..., a, c])
     return out
+
+
+def mve_residual_vjp(verts: torch.Tensor, enc: MeanValueEncoding, terms: RingTerms, cotangent: torch.Tensor,
+                     blocks: torch.Tensor | None = None) -> torch.Tensor:
+    """(V, 3) ``(d r / d V)^T c`` of :func:`mve_residual` at ``verts`` for a cotangent ``c``
+    (V, 3): the exact product, with the derivative of the ring normals that the frozen-normal
+    Jacobian leaves out, in closed form (no autograd graph; a few times cheaper).
+
+    With ``F_i = u_i + s_i n_i``: ``d F_i / d n_i = s_i I + n_i γ_i^T`` with
+    ``γ_i = -sum_j w_ij b_ij h_ij ê_ij`` (``e_ij`` is orthogonal to ``n_i``), ``n_i = m_i / |m_i|``,
+    and ``d <σ, m_i> / d v_j = (v_next(j) - v_prev(j)) x σ`` around the closed ring.
+
+    Args:
+        terms: the :class:`RingTerms` of the pass at ``verts`` (:func:`mve_residual_terms`).
+        blocks: its :func:`frozen_normal_blocks` (n, K, 3, 3) when already at hand.
+    """
+    _check_verts(verts, enc, "mve_residual_vjp")
+    r = enc.rings
+    blocks = frozen_normal_blocks(terms, enc) if blocks is None else blocks
+    c = cotangent.detach()[r.center]
+    cs = c.unbind(-1)
+    # the frozen-normal part: block^T c_i into each neighbour
+    frozen = [sum(blocks[..., a, k] * cs[a][:, None] for a in range(3)) for k in range(3)]
+    # the normals' part: rho_i = (d F_i / d n_i)^T c_i, sigma_i = (d n_i / d m_i) rho_i
+    e, n = terms.edges, terms.normals.unbind(-1)
+    length = _safe_sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+    wbh = enc.weights * enc.cotangents * terms.heights * torch.where(
+        length > 0, 1 / length.clamp(min=torch.finfo(length.dtype).tiny), 0.0)
+    nc = n[0] * cs[0] + n[1] * cs[1] + n[2] * cs[2]
+    rho = [terms.offsets * cs[k] - (wbh * e[k]).sum(-1) * nc for k in range(3)]
+    n_rho = n[0] * rho[0] + n[1] * rho[1] + n[2] * rho[2]
+    inverse = torch.where(terms.areas > 0, 1 / terms.areas.clamp(min=torch.finfo(length.dtype).tiny), 0.0)
+    sigma = [((rho[k] - n[k] * n_rho) * inverse)[:, None] for k in range(3)]
+    if "previous" not in enc.cache:  # the ring's inverse cycle (padding: itself, like nxt)
+        enc.cache["previous"] = torch.empty_like(r.nxt).scatter_(
+            1, r.nxt, torch.arange(r.nxt.shape[1], device=r.nxt.device).expand_as(r.nxt).contiguous())
+    ring = gather_rows(verts.detach(), r.neighbor).unbind(-1)
+    d = [x.gather(-1, r.nxt) - x.gather(-1, enc.cache["previous"]) for x in ring]  # zero on padding
+    cross = (d[1] * sigma[2] - d[2] * sigma[1], d[2] * sigma[0] - d[0] * sigma[2], d[0] * sigma[1] - d[1] * sigma[0])
+    total = torch.stack([frozen[k] - cross[k] for k in range(3)], -1)
+    out = torch.zeros_like(verts, dtype=c.dtype).index_copy(0, r.center, c)  # d r_i / d v_i = I
+    return out.index_add(0, r.neighbor.reshape(-1), total.reshape(-1, 3))
 
 
 def mve_ring_jacobian(verts: torch.Tensor, enc: MeanValueEncoding, kind: str = "frozen_normal",
@@ -220,9 +280,7 @@ def mve_ring_jacobian(verts: torch.Tensor, enc: MeanValueEncoding, kind: str = "
         jac = torch.func.vmap(torch.func.jacrev(ring_decode, argnums=(0, 1)))(ring, ring, w, b, r.mask, r.nxt)
         dF = jac[0] + jac[1] if kind == "exact" else jac[0]  # (n, 3, K, 3)
         return -dF.permute(0, 2, 1, 3)
-    _, n = ring_normal(ring, r.mask, r.nxt)
-    _, e = _tangential_edges(ring, w, n)
-    return frozen_normal_blocks(RingTerms(n, e), enc)
+    return frozen_normal_blocks(_decode_parts(ring, ring, w, b, r.mask, r.nxt)[1], enc)
 
 
 def jacobian_pattern(enc: MeanValueEncoding, kind: str) -> tuple[Pattern, torch.Tensor]:

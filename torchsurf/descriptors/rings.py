@@ -70,6 +70,12 @@ def ring_normal(ring: torch.Tensor, mask: torch.Tensor, nxt: torch.Tensor) -> tu
     Returns:
         centroid (..., 3) ``l_i``; normal (..., 3) ``m_i / |m_i|`` (zero where ``m_i = 0``).
     """
+    centroid, normal, _ = ring_normal_parts(ring, mask, nxt)
+    return centroid, normal
+
+
+def ring_normal_parts(ring: torch.Tensor, mask: torch.Tensor, nxt: torch.Tensor):
+    """:func:`ring_normal` and the length ``|m_i|`` (...,) it divided by (what its derivative needs)."""
     # per-coordinate (..., K) slabs: reductions over K and 3-vector algebra on whole slabs run
     # several times faster on the CPU than sums over a trailing dimension of size 3
     m = mask.to(ring.dtype)
@@ -81,4 +87,4 @@ def ring_normal(ring: torch.Tensor, mask: torch.Tensor, nxt: torch.Tensor) -> tu
     area = ((qy * pz - qz * py).sum(-1), (qz * px - qx * pz).sum(-1), (qx * py - qy * px).sum(-1))
     length = _safe_sqrt(area[0] * area[0] + area[1] * area[1] + area[2] * area[2])
     inverse = torch.where(length > 0, 1 / length.clamp(min=torch.finfo(ring.dtype).tiny), 0.0)
-    return torch.stack(centroid, -1), torch.stack([a * inverse for a in area], -1)
+    return torch.stack(centroid, -1), torch.stack([a * inverse for a in area], -1), length
