@@ -142,8 +142,7 @@ class GaussNewtonScheme(Scheme):
             with torch.enable_grad():
                 (grad,) = torch.autograd.grad(here.energy.sum(), here.x)
         else:
-            blocks = values[:-9].view(*self.enc.rings.neighbor.shape, 3, 3)
-            grad = mve_residual_vjp(here.x, self.enc, here.terms, here.residual * self.free[:, None], blocks)
+            grad = mve_residual_vjp(here.x, self.enc, here.terms, here.residual * self.free[:, None])
             grad = grad + self.cons.gradient(here.x)
         return grad * self.free[:, None]
 

@@ -214,46 +214,51 @@ def frozen_normal_blocks(terms: RingTerms, enc: MeanValueEncoding, out: torch.Te
     return out
 
 
-def mve_residual_vjp(verts: torch.Tensor, enc: MeanValueEncoding, terms: RingTerms, cotangent: torch.Tensor,
-                     blocks: torch.Tensor | None = None) -> torch.Tensor:
+def mve_residual_vjp(verts: torch.Tensor, enc: MeanValueEncoding, terms: RingTerms,
+                     cotangent: torch.Tensor) -> torch.Tensor:
     """(V, 3) ``(d r / d V)^T c`` of :func:`mve_residual` at ``verts`` for a cotangent ``c``
     (V, 3): the exact product, with the derivative of the ring normals that the frozen-normal
     Jacobian leaves out, in closed form (no autograd graph; a few times cheaper).
 
-    With ``F_i = u_i + s_i n_i``: ``d F_i / d n_i = s_i I + n_i γ_i^T`` with
-    ``γ_i = -sum_j w_ij b_ij h_ij ê_ij`` (``e_ij`` is orthogonal to ``n_i``), ``n_i = m_i / |m_i|``,
-    and ``d <σ, m_i> / d v_j = (v_next(j) - v_prev(j)) x σ`` around the closed ring.
+    With ``F_i = u_i + s_i n_i``: the frozen-normal blocks ``-w_ij [I - n_i q_ij^T]`` (see
+    :func:`mve_ring_jacobian`) give ``w_ij (q_ij <n_i, c_i> - c_i)``; ``d F_i / d n_i = s_i I +
+    n_i γ_i^T`` with ``γ_i = -sum_j w_ij b_ij h_ij ê_ij`` (``e_ij`` is orthogonal to ``n_i``);
+    ``n_i = m_i / |m_i|`` and ``d <σ, m_i> / d v_j = (v_next(j) - v_prev(j)) x σ`` around the ring.
 
     Args:
         terms: the :class:`RingTerms` of the pass at ``verts`` (:func:`mve_residual_terms`).
-        blocks: its :func:`frozen_normal_blocks` (n, K, 3, 3) when already at hand.
     """
     _check_verts(verts, enc, "mve_residual_vjp")
     r = enc.rings
-    blocks = frozen_normal_blocks(terms, enc) if blocks is None else blocks
-    c = cotangent.detach()[r.center]
-    cs = c.unbind(-1)
-    # the frozen-normal part: block^T c_i into each neighbour
-    frozen = [sum(blocks[..., a, k] * cs[a][:, None] for a in range(3)) for k in range(3)]
-    # the normals' part: rho_i = (d F_i / d n_i)^T c_i, sigma_i = (d n_i / d m_i) rho_i
-    e, n = terms.edges, terms.normals.unbind(-1)
+    w, e = enc.weights, terms.edges
+    wb = w * enc.cotangents
+    # coordinate-major (3, .) slabs: contiguous gathers and scatters
+    cT = cotangent.detach().t()
+    c = [cT[k].index_select(0, r.center) for k in range(3)]
+    n = [x.contiguous() for x in terms.normals.unbind(-1)]
+    nc = n[0] * c[0] + n[1] * c[1] + n[2] * c[2]
     length = _safe_sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
-    wbh = enc.weights * enc.cotangents * terms.heights * torch.where(
-        length > 0, 1 / length.clamp(min=torch.finfo(length.dtype).tiny), 0.0)
-    nc = n[0] * cs[0] + n[1] * cs[1] + n[2] * cs[2]
-    rho = [terms.offsets * cs[k] - (wbh * e[k]).sum(-1) * nc for k in range(3)]
+    tiny = torch.finfo(length.dtype).tiny
+    wbe = wb * torch.where(length > 0, 1 / length.clamp(min=tiny), 0.0)
+    a = [wbe * x for x in e]  # w_ij b_ij ê_ij
+    # rho_i = (d F_i / d n_i)^T c_i, sigma_i = (d n_i / d m_i)^T rho_i
+    rho = [terms.offsets * c[k] - (a[k] * terms.heights).sum(-1) * nc for k in range(3)]
     n_rho = n[0] * rho[0] + n[1] * rho[1] + n[2] * rho[2]
-    inverse = torch.where(terms.areas > 0, 1 / terms.areas.clamp(min=torch.finfo(length.dtype).tiny), 0.0)
-    sigma = [((rho[k] - n[k] * n_rho) * inverse)[:, None] for k in range(3)]
+    inverse_area = torch.where(terms.areas > 0, 1 / terms.areas.clamp(min=tiny), 0.0)
+    sigma = [((rho[k] - n[k] * n_rho) * inverse_area)[:, None] for k in range(3)]
     if "previous" not in enc.cache:  # the ring's inverse cycle (padding: itself, like nxt)
         enc.cache["previous"] = torch.empty_like(r.nxt).scatter_(
             1, r.nxt, torch.arange(r.nxt.shape[1], device=r.nxt.device).expand_as(r.nxt).contiguous())
-    ring = gather_rows(verts.detach(), r.neighbor).unbind(-1)
+    vT, flat = verts.detach().t().contiguous(), r.neighbor.reshape(-1)
+    ring = [vT[k].index_select(0, flat).view(r.neighbor.shape) for k in range(3)]
     d = [x.gather(-1, r.nxt) - x.gather(-1, enc.cache["previous"]) for x in ring]  # zero on padding
     cross = (d[1] * sigma[2] - d[2] * sigma[1], d[2] * sigma[0] - d[0] * sigma[2], d[0] * sigma[1] - d[1] * sigma[0])
-    total = torch.stack([frozen[k] - cross[k] for k in range(3)], -1)
-    out = torch.zeros_like(verts, dtype=c.dtype).index_copy(0, r.center, c)  # d r_i / d v_i = I
-    return out.index_add(0, r.neighbor.reshape(-1), total.reshape(-1, 3))
+    out = torch.zeros_like(vT, dtype=nc.dtype)
+    for k in range(3):  # frozen part w_ij (q_ij <n_i, c_i> - c_i), q_ij = b_ij ê_ij - sum_l w_il b_il ê_il
+        out[k].index_copy_(0, r.center, c[k])  # d r_i / d v_i = I
+        frozen = a[k] * nc[:, None] - w * (a[k].sum(-1) * nc + c[k])[:, None]
+        out[k].index_add_(0, flat, (frozen - cross[k]).reshape(-1))
+    return out.t()
 
 
 def mve_ring_jacobian(verts: torch.Tensor, enc: MeanValueEncoding, kind: str = "frozen_normal",
