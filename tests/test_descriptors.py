@@ -307,7 +307,7 @@ def test_gauss_newton_gradient_is_autograds(jacobian, device):
     here = scheme.evaluate(v)
     y = v.clone().requires_grad_(True)
     (auto,) = torch.autograd.grad(scheme.energy(y).sum(), y)
-    got = scheme.gradient(here, scheme.jacobian_values(here))
+    got = scheme.gradient(here)
     assert (got - auto * (~fixed)[:, None]).abs().max() < 1e-13 * auto.abs().max()
 
 

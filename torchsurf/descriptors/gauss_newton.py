@@ -82,8 +82,8 @@ class GaussNewtonScheme(Scheme):
         self.n_items, self.vb = len(meshes), meshes.vertex_batch
         self.free = ~fixed
         self.free_ids = torch.nonzero(self.free).reshape(-1)
-        # J_FF's and J_FF^T's values are one gather each from the ring blocks (then a 1 for
-        # the identity), on one symmetric pattern
+        # J_FF's and J_FF^T's values are one gather each from the ring blocks (then the
+        # identity block), on one symmetric pattern
         self.pattern, self.j_index, self.jt_index = free_jacobian_layout(enc, self.free, jacobian)
         self.penalty_diag = cons.diagonal(fixed.shape[0], init)[self.free].repeat_interleave(3)
         # per-mesh CG recurrences (one mesh: the plain, cheaper reductions)
@@ -135,9 +135,9 @@ class GaussNewtonScheme(Scheme):
             frozen_normal_blocks(here.terms, self.enc, out=blocks)
         return values
 
-    def gradient(self, here: _Pass, values: torch.Tensor) -> torch.Tensor:
+    def gradient(self, here: _Pass) -> torch.Tensor:
         """(V, 3) exact ``grad E`` at the pass's point, zero on fixed rows: autograd for the exact
-        Jacobian, else the closed-form product with the frozen blocks plus the normals' part."""
+        Jacobian, else in closed form from the pass's ring terms (:func:`mve_residual_vjp`)."""
         if here.terms is None:
             with torch.enable_grad():
                 (grad,) = torch.autograd.grad(here.energy.sum(), here.x)
@@ -193,9 +193,8 @@ class GaussNewtonScheme(Scheme):
         # the last line search's accepted pass is the pass at v: reuse its residual and graph
         here = self.carried[1] if self.carried is not None and self.carried[0] is v else self.evaluate(v)
         self.carried = None
-        values = self.jacobian_values(here)
-        grad = self.gradient(here, values)
-        p = self.direction(v, here.residual.detach(), values)
+        grad = self.gradient(here)
+        p = self.direction(v, here.residual.detach(), self.jacobian_values(here))
         slope = item_sum(rowdot(p, grad), self.vb, self.n_items)
         grad_sq = item_sum(rowdot(grad, grad), self.vb, self.n_items)
         steepest = (slope >= 0) & (grad_sq > 0)  # frozen normals can miss descent: fall back

@@ -227,6 +227,7 @@ def mve_residual_vjp(verts: torch.Tensor, enc: MeanValueEncoding, terms: RingTer
 
     Args:
         terms: the :class:`RingTerms` of the pass at ``verts`` (:func:`mve_residual_terms`).
+        cotangent: (V, 3); its non-interior rows do not count (``r`` is zero there).
     """
     _check_verts(verts, enc, "mve_residual_vjp")
     r = enc.rings
@@ -253,12 +254,12 @@ def mve_residual_vjp(verts: torch.Tensor, enc: MeanValueEncoding, terms: RingTer
     ring = [vT[k].index_select(0, flat).view(r.neighbor.shape) for k in range(3)]
     d = [x.gather(-1, r.nxt) - x.gather(-1, enc.cache["previous"]) for x in ring]  # zero on padding
     cross = (d[1] * sigma[2] - d[2] * sigma[1], d[2] * sigma[0] - d[0] * sigma[2], d[0] * sigma[1] - d[1] * sigma[0])
-    out = torch.zeros_like(vT, dtype=nc.dtype)
+    out = torch.zeros_like(vT)
     for k in range(3):  # frozen part w_ij (q_ij <n_i, c_i> - c_i), q_ij = b_ij ê_ij - sum_l w_il b_il ê_il
         out[k].index_copy_(0, r.center, c[k])  # d r_i / d v_i = I
         frozen = a[k] * nc[:, None] - w * (a[k].sum(-1) * nc + c[k])[:, None]
         out[k].index_add_(0, flat, (frozen - cross[k]).reshape(-1))
-    return out.t()
+    return out.t().contiguous()
 
 
 def mve_ring_jacobian(verts: torch.Tensor, enc: MeanValueEncoding, kind: str = "frozen_normal",
