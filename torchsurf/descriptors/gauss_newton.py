@@ -106,7 +106,8 @@ class GaussNewtonScheme(Scheme):
     def init(self):
         v = self.init_verts
         zeros = v.new_zeros(self.n_items)
-        return {"verts": v, "energy": self.energy(v), "alpha": zeros,
+        self.carried = (v, self.evaluate(v))  # the first step starts from this pass
+        return {"verts": v, "energy": self.carried[1].energy.detach(), "alpha": zeros,
                 "steepest": torch.zeros(self.n_items, dtype=torch.bool, device=v.device)}
 
     def evaluate(self, verts: torch.Tensor) -> _Pass:
@@ -284,7 +285,7 @@ def decode_mve(enc: MeanValueEncoding, meshes: Meshes, fixed: torch.Tensor, fixe
     init = torch.where(fixed[:, None], fixed_positions, init.detach().to(v))
     scheme = GaussNewtonScheme(enc, meshes, fixed, cons, init, jacobian, armijo_c, gn_solver)
     result = run(scheme, max_iter=max_iter, tol=tol, progress=progress)
+    verts, last = result.state["verts"], scheme.carried
     scheme.carried = None  # the last trial's pass (with the exact Jacobian, its autograd graph)
-    verts = result.state["verts"]
-    fid, pen = scheme.terms(verts)
+    fid, pen = scheme.terms(verts, last[1].residual.detach() if last is not None and last[0] is verts else None)
     return DecodeResult(verts, result.iterations, result, energy_history(result), fid, pen, cons.mu)
