@@ -250,6 +250,20 @@ def test_tutte_disk_is_bijective_on_texture_and_curved_region():
                     local[reg.loop], angles)
 
 
+def test_texture_meshes_share_the_validated_topology():
+    """A texture's meshes (and its scaled copies') reuse the topology it was validated with; the
+    disk map of such a Meshes equals the one from positions and faces."""
+    tex = height_field_texture(bump(12))
+    scaled = tex.scaled(0.5)
+    assert scaled.meshes().topology is tex.mesh.topology is tex.meshes(tex.rest).topology
+    assert torch.equal(scaled.meshes().verts_packed(), scaled.verts)
+    theta = circle_angles(scaled.rest[scaled.loop])
+    from_mesh = tutte_disk(scaled.meshes(scaled.rest), None, scaled.loop, theta)
+    assert torch.equal(from_mesh, tutte_disk(scaled.rest, scaled.faces, scaled.loop, theta))
+    with pytest.raises(InputError, match="faces=None"):
+        tutte_disk(scaled.meshes(scaled.rest), scaled.faces, scaled.loop, theta)
+
+
 def test_prepare_matches_boundary_angles_and_scale():
     base, mask = sphere_cap(3)
     s = prepare_transfer(base, mask, height_field_texture(bump(20), 2.0), TransferParams(start_offset=7))

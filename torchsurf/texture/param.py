@@ -30,29 +30,38 @@ def circle_angles(positions: torch.Tensor) -> torch.Tensor:
     return 2 * math.pi * s / step.sum()
 
 
-def tutte_disk(verts: torch.Tensor, faces: torch.Tensor, loop: torch.Tensor, angles: torch.Tensor,
+def tutte_disk(verts: torch.Tensor | Meshes, faces: torch.Tensor | None, loop: torch.Tensor, angles: torch.Tensor,
                weights: str = "mean_value") -> torch.Tensor:
     """(V, 2) fixed-boundary map of a disk mesh onto the unit circle.
 
     Args:
-        verts: (V, 3) float64 positions; faces: (F, 3) long (every vertex used).
+        verts: (V, 3) float64 positions; faces: (F, 3) long (every vertex used). Or ``verts`` a
+            one-mesh :class:`Meshes` (its cached topology is reused) and ``faces`` ``None``.
         loop: (n_b,) the boundary loop; angles: (n_b,) its angles on the circle (increasing for
             a counter-clockwise image).
         weights: ``"mean_value"``, ``"cotan"`` or ``"uniform"``, normalised per row.
     """
-    rim = torch.stack([torch.cos(angles), torch.sin(angles)], 1).to(verts)
+    rim = torch.stack([torch.cos(angles), torch.sin(angles)], 1)
     return fixed_boundary_map(verts, faces, loop, rim, weights)
 
 
-def fixed_boundary_map(verts: torch.Tensor, faces: torch.Tensor, loop: torch.Tensor, loop_uv: torch.Tensor,
-                       weights: str = "mean_value") -> torch.Tensor:
+def fixed_boundary_map(verts: torch.Tensor | Meshes, faces: torch.Tensor | None, loop: torch.Tensor,
+                       loop_uv: torch.Tensor, weights: str = "mean_value") -> torch.Tensor:
     """(V, 2) Tutte-type map (thesis (1.9)) of a disk mesh with ``loop`` (n_b,) pinned at
     ``loop_uv`` (n_b, 2): every other vertex is the ``weights``-weighted (row-normalised) mean of
-    its neighbours. Bijective for positive weights and a convex boundary polygon."""
+    its neighbours. Bijective for positive weights and a convex boundary polygon. ``verts`` and
+    ``faces`` as in :func:`tutte_disk`."""
     if weights not in PARAM_WEIGHTS:
         raise InputError(f"parametrisation weights must be one of {PARAM_WEIGHTS}, got {weights!r}")
+    if isinstance(verts, Meshes):
+        if faces is not None or len(verts) != 1:
+            raise InputError("a disk map of a Meshes takes one mesh and faces=None (the mesh's own)")
+        mesh = verts
+    else:
+        mesh = Meshes(verts, faces, validate=False)
+    verts = mesh.verts_packed()
     n = verts.shape[0]
-    L = laplacian(Meshes(verts, faces, validate=False), weights, "row")
+    L = laplacian(mesh, weights, "row")
     uv = verts.new_zeros(n, 2)
     uv[loop] = loop_uv.to(verts)
     free = torch.ones(n, dtype=torch.bool, device=verts.device)

@@ -128,7 +128,7 @@ def prepare_transfer(base: Meshes, region, texture, params: TransferParams) -> T
     offset = boundary_offset(n_b, params.start_offset, params.seed, refined.positions, params.start_point)
     lap("boundary")
     theta = circle_angles(tex.rest[tex.loop])
-    uv_tex = tutte_disk(tex.rest, tex.faces, tex.loop, theta, params.param_weights)
+    uv_tex = tutte_disk(tex.meshes(tex.rest), None, tex.loop, theta, params.param_weights)
     _check_bijective(uv_tex, tex.faces, "the texture", params.param_weights)
     local = torch.full((verts.shape[0],), -1, dtype=torch.long)
     local[reg.vertices] = torch.arange(reg.vertices.numel())

@@ -13,7 +13,7 @@ the heights to the pixel spacing matters.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +39,8 @@ class Texture:
         loop: (n_b,) long boundary loop ``b_S`` (texture on the left, i.e. counter-clockwise),
             starting at its smallest vertex index.
         grid_shape: ``(H, W)`` for image and height-field textures, else ``None``.
+        mesh: the rest mesh the texture was validated on (or ``None``): :meth:`meshes` and scaled
+            copies share its cached topology instead of rebuilding it.
     """
 
     rest: torch.Tensor
@@ -46,6 +48,7 @@ class Texture:
     faces: torch.Tensor
     loop: torch.Tensor
     grid_shape: tuple[int, int] | None = None
+    mesh: Meshes | None = field(default=None, compare=False, repr=False)
 
     @property
     def verts(self) -> torch.Tensor:
@@ -63,11 +66,13 @@ class Texture:
 
     def scaled(self, s: float) -> Texture:
         """The texture with rest grid and displacement multiplied by ``s`` (spec §5)."""
-        return Texture(self.rest * s, self.displacement * s, self.faces, self.loop, self.grid_shape)
+        return Texture(self.rest * s, self.displacement * s, self.faces, self.loop, self.grid_shape, self.mesh)
 
-    def meshes(self) -> Meshes:
-        """``M_S`` as a :class:`Meshes` of ``verts`` (not validated again)."""
-        return Meshes(self.verts, self.faces, validate=False)
+    def meshes(self, verts: torch.Tensor | None = None) -> Meshes:
+        """``M_S`` as a :class:`Meshes` of ``verts`` (default :attr:`verts`; e.g. :attr:`rest`),
+        not validated again, with the validated rest mesh's topology when there is one."""
+        verts = self.verts if verts is None else verts
+        return Meshes(verts, self.faces, validate=False) if self.mesh is None else self.mesh.with_verts(verts)
 
 
 def grid_faces(height: int, width: int) -> torch.Tensor:
@@ -113,7 +118,7 @@ def _from_arrays(rest: torch.Tensor, displacement: torch.Tensor, faces: torch.Te
         raise MeshError("texture_folded", f"{where}: {folded.numel()} of {faces.shape[0]} faces are folded or "
                         "clockwise on the flat rest grid (seen from +z); a mesh texture must be a height field "
                         "z(x, y) with counter-clockwise faces", folded.tolist())
-    return Texture(rest, displacement, faces, loops[0], grid_shape)
+    return Texture(rest, displacement, faces, loops[0], grid_shape, mesh)
 
 
 def height_field_texture(heights, amplitude: float = 1.0) -> Texture:
