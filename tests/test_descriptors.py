@@ -398,8 +398,7 @@ def test_gauss_newton_gathers_the_restricted_jacobian(jacobian, device):
     and columns (a batch of two meshes, extra interior vertices fixed)."""
     m, enc, v, fixed, cons = _two_mesh_scheme(device)
     scheme = GaussNewtonScheme(enc, m, fixed, cons, v, jacobian, 1e-4)
-    blocks = mve_ring_jacobian(v, enc, "exact" if jacobian == "exact" else "frozen_normal")
-    values = torch.cat([blocks.reshape(-1), torch.eye(3).to(blocks).reshape(-1)])
+    values = scheme.jacobian_values(scheme.evaluate(v))
     free3 = (~fixed).repeat_interleave(3)
     full = mve_jacobian(v, enc, jacobian).to_dense()[free3][:, free3]
     row, col = scheme.pattern.indices

@@ -123,13 +123,14 @@ class GaussNewtonScheme(Scheme):
             return _Pass(verts, r, self.energy(verts, r), terms)
 
     def jacobian_values(self, here: _Pass) -> torch.Tensor:
-        """The value buffer at the pass's point: the (n, K, 3, 3) ring blocks of the exact or the
-        frozen-normal Jacobian (the block-diagonal one gathers from the latter), flattened, then
-        the identity block."""
-        shape = (*self.enc.rings.neighbor.shape, 3, 3)
-        values = here.x.new_empty(9 * self.enc.rings.neighbor.numel() + 9)
-        values[-9:] = torch.eye(3).to(values).reshape(-1)
-        blocks = values[:-9].view(shape)
+        """The value buffer of :func:`~torchsurf.descriptors.mve.free_jacobian_layout` at the
+        pass's point: the ring blocks of the exact or the frozen-normal Jacobian (the
+        block-diagonal one gathers from the latter) and the identity."""
+        rings = self.enc.rings.neighbor
+        values = here.x.new_empty(9 * (rings.numel() + 1))
+        slabs = values.view(3, 3, -1)
+        slabs[:, :, -1] = torch.eye(3).to(values)
+        blocks = slabs[:, :, :-1].view(3, 3, *rings.shape).permute(2, 3, 0, 1)  # (n, K, 3, 3)
         if here.terms is None:
             blocks.copy_(mve_ring_jacobian(here.x.detach(), self.enc, "exact"))
         else:  # written straight into the buffer

@@ -315,9 +315,10 @@ def jacobian_pattern(enc: MeanValueEncoding, kind: str) -> tuple[Pattern, torch.
 def free_jacobian_layout(enc: MeanValueEncoding, free: torch.Tensor,
                          kind: str) -> tuple[SparsityPattern, torch.Tensor, torch.Tensor]:
     """The (3F, 3F) pattern of :func:`mve_jacobian` restricted to the ``free`` (V,) bool
-    vertices (all interior; F of them, in id order) and two gathers from the value buffer (the
-    (n, K, 3, 3) ring blocks flattened, then the 3 x 3 identity flattened): ``J_FF``'s values
-    and ``J_FF^T``'s, both on that pattern.
+    vertices (all interior; F of them, in id order) and two gathers from the value buffer:
+    ``J_FF``'s values and ``J_FF^T``'s, both on that pattern. The buffer holds 9 slabs, one per
+    block entry ``(a, c)``, of ``n K + 1`` values: entry ``(a, c)`` of every ring block (n, K),
+    then the identity's (contiguous slabs: the blocks are written several times faster).
 
     The pattern is symmetric (``j`` is in ``i``'s ring exactly when ``i`` is in ``j``'s), so
     ``J^T`` shares it: its entry ``(3j + c, 3i + a)`` is entry ``(c, a)`` of the twin block, on
@@ -339,7 +340,8 @@ def free_jacobian_layout(enc: MeanValueEncoding, free: torch.Tensor,
     # per row: the free neighbours and the centre (its block: the identity after the rings)
     cols = torch.cat([torch.where(r.mask[rows], local[r.neighbor[rows]], -1), torch.arange(n, device=dev)[:, None]], 1)
     cols, order = torch.sort(torch.where(cols >= 0, cols, n), 1)
-    eye = slot.new_full((n, 1), n_rings * k)
+    size = n_rings * k + 1  # one slab
+    eye = slot.new_full((n, 1), size - 1)
     block, block_t = (torch.cat([s, eye], 1).gather(1, order) for s in (slot, twin))
     # entries (row i, coordinate a, sorted column t, coordinate c), row-major
     a = torch.arange(3, device=dev)[None, :, None, None]
@@ -350,8 +352,8 @@ def free_jacobian_layout(enc: MeanValueEncoding, free: torch.Tensor,
     row = torch.repeat_interleave(torch.arange(3 * n, device=dev), stored.sum((2, 3)).reshape(-1), output_size=keep.numel())
     shape = (n, 3, k + 1, 3)
     col = (3 * cols[:, None, :, None] + c).expand(shape).reshape(-1)[keep]
-    j_index = (9 * block[:, None, :, None] + 3 * a + c).reshape(-1)[keep]
-    jt_index = (9 * block_t[:, None, :, None] + 3 * c + a).reshape(-1)[keep]
+    j_index = (block[:, None, :, None] + (3 * a + c) * size).reshape(-1)[keep]
+    jt_index = (block_t[:, None, :, None] + (3 * c + a) * size).reshape(-1)[keep]
     return SparsityPattern(torch.stack([row, col]), (3 * n, 3 * n)), j_index, jt_index
 
 
