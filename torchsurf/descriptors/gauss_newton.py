@@ -17,7 +17,6 @@ import torch
 
 from ..errors import InputError, format_indices
 from ..linalg import SparseMatrix, add_diagonal, cg, factorize, gram
-from ..linalg.pattern import SparsityPattern
 from ..loop import Scheme, item_sum, run
 from ..ops.geometry import rowdot
 from ..structures.meshes import Meshes, check_meshes
@@ -28,6 +27,7 @@ from .mve import (
     MeanValueEncoding,
     RingTerms,
     free_jacobian_layout,
+    free_ring_layout,
     frozen_normal_blocks,
     mve_residual,
     mve_residual_terms,
@@ -172,21 +172,9 @@ class GaussNewtonScheme(Scheme):
         """Factorization of ``A_FF^T A_FF + mu S^T S`` with ``A = I - W`` the mean-value part of
         the residual (the Jacobian without its normal terms, the same for x, y and z): one
         system of the free-vertex count, applied to the three coordinates (built once per decode)."""
-        r, n = self.enc.rings, self.free_ids.numel()
-        local = torch.full_like(self.free, -1, dtype=torch.long).index_copy_(
-            0, self.free_ids, torch.arange(n, device=self.free.device))  # free index, -1 if fixed
-        center = local[r.center]
-        # per ring: the free neighbours and the centre, sorted by column (rows are the centres,
-        # increasing): A_FF's row-major order without a global sort
-        cols = torch.cat([torch.where(r.mask, local[r.neighbor], -1), center[:, None]], 1)
-        values = torch.cat([-self.enc.weights, torch.ones_like(self.enc.weights[:, :1])], 1)
-        cols, order = torch.sort(torch.where(cols >= 0, cols, n), 1)
-        keep = (center[:, None] >= 0) & (cols < n)
-        rows = center[:, None].expand_as(cols)[keep]
-        pattern = SparsityPattern(torch.stack([rows, cols[keep]]), (n, n))
-        t_pattern, perm = pattern.transpose
-        values = values.gather(1, order)[keep]
-        A_FF, A_FFt = pattern.coo(values), t_pattern.coo(values[perm])
+        pattern, index, index_t = free_ring_layout(self.enc, self.free)
+        values = torch.cat([-self.enc.weights.reshape(-1), self.enc.weights.new_ones(1)])  # I - W
+        A_FF, A_FFt = pattern.coo(values[index]), pattern.coo(values[index_t])
         factor = factorize(add_diagonal(gram(A_FF, A_FFt), self.penalty_diag[::3]), mode="simplicial")
         return lambda R: factor.solve(R.reshape(-1, 3)).reshape(R.shape)
 

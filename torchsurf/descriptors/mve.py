@@ -312,6 +312,45 @@ def jacobian_pattern(enc: MeanValueEncoding, kind: str) -> tuple[Pattern, torch.
     return enc.cache[key]
 
 
+def _free_rings(enc: MeanValueEncoding, free: torch.Tensor):
+    """Per ring of a ``free`` centre (F of them, in id order): its free neighbours and the
+    centre sorted by free column, ``cols`` (F, K + 1) (``F`` past the real ones), ``order`` the
+    sort's permutation (``K`` is the centre), and the flat ring entry of each sorted column in
+    its own ring and in the column's ring (the twin, on the opposite half-edge); the centre's
+    entry is ``n K``, one past the ring entries."""
+    r = enc.rings
+    n_rings, k = r.neighbor.shape
+    dev = r.center.device
+    rows = torch.nonzero(free[r.center]).reshape(-1)  # the free centres' rings, in id order
+    n = rows.numel()
+    local = torch.full(free.shape, -1, dtype=torch.long, device=dev).index_copy_(
+        0, r.center[rows], torch.arange(n, device=dev))  # free index, -1 if fixed
+    slot = rows[:, None] * k + torch.arange(k, device=dev)  # flat ring entries of those rows
+    entry_of = torch.full((int(r.slot.max()) + 2 if r.slot.numel() else 0,), -1, dtype=torch.long, device=dev)
+    entry_of[r.slot[r.mask]] = torch.arange(n_rings * k, device=dev).reshape(n_rings, k)[r.mask]
+    twin = entry_of[r.slot.reshape(-1)[slot] ^ 1]
+    cols = torch.cat([torch.where(r.mask[rows], local[r.neighbor[rows]], -1), torch.arange(n, device=dev)[:, None]], 1)
+    cols, order = torch.sort(torch.where(cols >= 0, cols, n), 1)
+    centre = slot.new_full((n, 1), n_rings * k)
+    entry, entry_t = (torch.cat([e, centre], 1).gather(1, order) for e in (slot, twin))
+    return cols, order, entry, entry_t
+
+
+def free_ring_layout(enc: MeanValueEncoding, free: torch.Tensor) -> tuple[SparsityPattern, torch.Tensor, torch.Tensor]:
+    """The (F, F) pattern of a ring matrix (an entry per ring entry and one at the centre, e.g.
+    ``I - W``) restricted to the ``free`` (V,) bool vertices (all interior, in id order) and two
+    gathers from its value buffer (the (n, K) ring entries flattened, then the centre's value):
+    the matrix's values and its transpose's, both on that symmetric pattern (see
+    :func:`free_jacobian_layout`)."""
+    cols, _, entry, entry_t = _free_rings(enc, free)
+    n = cols.shape[0]
+    real = cols < n
+    keep = real.reshape(-1).nonzero()[:, 0]
+    row = torch.repeat_interleave(torch.arange(n, device=cols.device), real.sum(1), output_size=keep.numel())
+    flat = (cols.reshape(-1)[keep], entry.reshape(-1)[keep], entry_t.reshape(-1)[keep])
+    return SparsityPattern(torch.stack([row, flat[0]]), (n, n)), flat[1], flat[2]
+
+
 def free_jacobian_layout(enc: MeanValueEncoding, free: torch.Tensor,
                          kind: str) -> tuple[SparsityPattern, torch.Tensor, torch.Tensor]:
     """The (3F, 3F) pattern of :func:`mve_jacobian` restricted to the ``free`` (V,) bool
@@ -325,33 +364,17 @@ def free_jacobian_layout(enc: MeanValueEncoding, free: torch.Tensor,
     the opposite half-edge. Built from per-ring sorts of at most ``K + 1`` columns: no sort of
     the ~1M entries, no full pattern and no restriction of it.
     """
-    r = enc.rings
-    n_rings, k = r.neighbor.shape
-    dev = r.center.device
-    rows = torch.nonzero(free[r.center]).reshape(-1)  # the free centres' rings, in id order
-    n = rows.numel()
-    local = torch.full(free.shape, -1, dtype=torch.long, device=dev).index_copy_(
-        0, r.center[rows], torch.arange(n, device=dev))  # free index, -1 if fixed
-    slot = rows[:, None] * k + torch.arange(k, device=dev)  # flat ring entries of those rows
-    # the twin of ring entry (i, j): the entry (j, i), found through the opposite half-edge
-    entry_of = torch.full((int(r.slot.max()) + 2 if r.slot.numel() else 0,), -1, dtype=torch.long, device=dev)
-    entry_of[r.slot[r.mask]] = torch.arange(n_rings * k, device=dev).reshape(n_rings, k)[r.mask]
-    twin = entry_of[r.slot.reshape(-1)[slot] ^ 1]
-    # per row: the free neighbours and the centre (its block: the identity after the rings)
-    cols = torch.cat([torch.where(r.mask[rows], local[r.neighbor[rows]], -1), torch.arange(n, device=dev)[:, None]], 1)
-    cols, order = torch.sort(torch.where(cols >= 0, cols, n), 1)
-    size = n_rings * k + 1  # one slab
-    eye = slot.new_full((n, 1), size - 1)
-    block, block_t = (torch.cat([s, eye], 1).gather(1, order) for s in (slot, twin))
+    cols, order, block, block_t = _free_rings(enc, free)
+    (n, k1), dev = cols.shape, cols.device
+    size = enc.rings.neighbor.numel() + 1  # one slab
     # entries (row i, coordinate a, sorted column t, coordinate c), row-major
     a = torch.arange(3, device=dev)[None, :, None, None]
     c = torch.arange(3, device=dev)[None, None, None, :]
     real = (cols < n)[:, None, :, None]
-    stored = real & ((a == c) if kind == "block_diagonal" else (a == c) | (order != k)[:, None, :, None])
+    stored = real & ((a == c) if kind == "block_diagonal" else (a == c) | (order != k1 - 1)[:, None, :, None])
     keep = stored.reshape(-1).nonzero()[:, 0]
     row = torch.repeat_interleave(torch.arange(3 * n, device=dev), stored.sum((2, 3)).reshape(-1), output_size=keep.numel())
-    shape = (n, 3, k + 1, 3)
-    col = (3 * cols[:, None, :, None] + c).expand(shape).reshape(-1)[keep]
+    col = (3 * cols[:, None, :, None] + c).expand(n, 3, k1, 3).reshape(-1)[keep]
     j_index = (block[:, None, :, None] + (3 * a + c) * size).reshape(-1)[keep]
     jt_index = (block_t[:, None, :, None] + (3 * c + a) * size).reshape(-1)[keep]
     return SparsityPattern(torch.stack([row, col]), (3 * n, 3 * n)), j_index, jt_index
