@@ -296,6 +296,10 @@ def test_residual_vjp_is_the_exact_jacobian_transpose_product(jac_setup):
         d = torch.randn(x.shape, dtype=x.dtype, generator=g).to(x.device)
         fd = ((mve_residual(x + h * d, enc) - mve_residual(x - h * d, enc)) * c).sum() / (2 * h)
         assert abs(float(fd - (got * d).sum())) < 1e-7 * float(got.abs().sum())
+    with pytest.raises(InputError, match="cotangent must be"):
+        mve_residual_vjp(x, enc, terms, c[:-1])
+    with pytest.raises(InputError, match="terms must be the RingTerms"):
+        mve_residual_vjp(x, enc, None, c)
 
 
 @pytest.mark.parametrize("jacobian", ["frozen_normal", "block_diagonal"])

@@ -230,6 +230,13 @@ def mve_residual_vjp(verts: torch.Tensor, enc: MeanValueEncoding, terms: RingTer
         cotangent: (V, 3); its non-interior rows do not count (``r`` is zero there).
     """
     _check_verts(verts, enc, "mve_residual_vjp")
+    if not isinstance(terms, RingTerms) or terms.normals.shape != (enc.rings.center.shape[0], 3):
+        raise InputError("mve_residual_vjp: terms must be the RingTerms of this encoding's pass "
+                         "(mve_residual_terms)")
+    if not isinstance(cotangent, torch.Tensor) or cotangent.shape != verts.shape or cotangent.dtype != verts.dtype:
+        raise InputError(f"mve_residual_vjp: the cotangent must be a {verts.dtype} tensor of shape "
+                         f"{tuple(verts.shape)} like verts, got "
+                         f"{(cotangent.dtype, tuple(cotangent.shape)) if isinstance(cotangent, torch.Tensor) else type(cotangent).__name__}")
     r = enc.rings
     w, e = enc.weights, terms.edges
     wb = w * enc.cotangents
