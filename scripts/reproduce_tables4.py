@@ -17,7 +17,8 @@
 Prints lambda_OLS, lambda_Rp, RMSR, pOrth (at ||f||_p = 1) and iterations beside the thesis, and
 (``--only 3``) the iterations each method needs for f2 to reach each RMSR of a ladder from one start.
 Usage: ``python scripts/reproduce_tables4.py [--quick] [--threads N] [--only 1|41|42|3] [--iters N]
-[--level_iters N] [--step DP] [--methods pgd,admm] [--init p2|continuation] [--n_starts S]``.
+[--level_iters N] [--step DP] [--methods pgd,admm] [--init p2|continuation] [--n_starts S]
+[--beta B] [--edge_penalty fixed|adaptive]``.
 """
 
 from __future__ import annotations
@@ -112,13 +113,14 @@ def example1(name: str, graphs, iters: int, betas: tuple[float, ...]) -> None:
 
 
 def example2(name: str, graphs, columns: tuple[int, ...], table: dict, iters: int, level_iters: int, step: float,
-             methods: tuple[str, ...], init: str = "p2", n_starts: int = 2) -> dict:
+             methods: tuple[str, ...], init: str = "p2", n_starts: int = 2, admm: dict | None = None) -> dict:
     ps = torch.tensor(sorted(table, reverse=True), dtype=torch.float64)
     K = max(columns) + 1
     out = {}
     print(f"\n== Example 2, {name}: eigenvectors f{', f'.join(str(c + 1) for c in columns)}, p in {ps.tolist()}, "
-          f"init {init}" + (f" ({n_starts} starts per eigenvector)" if init == "p2" else ""))
-    for label, kw in (("M-PGD", PGD), ("M-ADMM", ADMM)):
+          f"init {init}" + (f" ({n_starts} starts per eigenvector)" if init == "p2" else "")
+          + f", M-ADMM beta {(admm or ADMM)['beta']:g}, edge penalty {(admm or ADMM).get('edge_penalty', 'fixed')}")
+    for label, kw in (("M-PGD", PGD), ("M-ADMM", admm or ADMM)):
         if kw["method"] not in methods:
             continue
         tic = time.perf_counter()
@@ -146,15 +148,15 @@ def iterations_to_rmsr(graphs, cases, cap: int) -> None:
     vec = eigsh(graphs.laplacian().to_dense().numpy(), k=2, sigma=-1e-3, which="LM")[1][:, 1]
     ones = torch.ones(graphs.n_verts, dtype=torch.float64)
     basis = ones[:, None] / math.sqrt(graphs.n_verts)
-    sqrt_d = torch.sqrt(1 + graphs.valence().double())
-    dbasis = (1 / sqrt_d / (1 / sqrt_d).norm())[:, None]
     p_t = torch.tensor
     for p, targets in cases:
         t0 = psi(torch.as_tensor(vec), p)
         schemes = {"M-PGD, fixed alpha 0.05 (thesis)": PGDScheme(graphs, p_t([p]), basis, t0, alpha=0.05),
                    "M-PGD, Armijo + renormalise": PGDScheme(graphs, p_t([p]), basis, t0, alpha=1.0, line_search=True,
                                                             renormalize=True),
-                   "M-ADMM, beta 5 (thesis)": ADMMScheme(graphs, p_t([p]), dbasis, t0, beta=5.0)}
+                   "M-ADMM, beta 5 (thesis)": ADMMScheme(graphs, p_t([p]), basis, t0, beta=5.0),
+                   "M-ADMM, beta 5, adaptive edge penalties": ADMMScheme(graphs, p_t([p]), basis, t0, beta=5.0,
+                                                                         edge_penalty="adaptive")}
         print(f"p={p:<4} RMSR <= " + " ".join(f"{x:>7.0e}" for x in targets))
         for label, scheme in schemes.items():
             stop = RMSRStop(graphs, p, targets)
@@ -189,19 +191,22 @@ def main() -> None:
                       step=(float, 0.1, "Example 2: continuation step in p"),
                       methods=(str, "pgd,admm", "Example 2: comma list of methods"),
                       init=(str, "p2", "Example 2 starts: p2 (from the p = 2 eigenvectors) or continuation"),
-                      n_starts=(int, 2, "Example 2, init p2: candidate starts per eigenvector"))
+                      n_starts=(int, 2, "Example 2, init p2: candidate starts per eigenvector"),
+                      beta=(float, 5.0, "Example 2: M-ADMM penalty (thesis 5)"),
+                      edge_penalty=(str, "fixed", "Example 2: M-ADMM edge penalties, fixed (thesis) or adaptive"))
     square = grid_graph(15, diagonal="parallel")
     v, f = octahedron_sphere(3)
     sphere = mesh_graph(Meshes([v], [f]))
     p2_iters = 3000 if args.quick else 40000
     iters, level = (500, 100) if args.quick else (args.iters, args.level_iters)
     methods = tuple(args.methods.split(","))
+    admm = {**ADMM, "beta": args.beta, "edge_penalty": args.edge_penalty}
     if args.only in (0, 1):
         example1("square", square, p2_iters, (5.0,))
         example1("sphere", sphere, p2_iters, (5.0, 1.0))
     if args.only in (0, 41):
         r = example2("square (Table 4.1)", square, (1, 2, 3), TABLE41, iters, level, args.step, methods, args.init,
-                     args.n_starts)
+                     args.n_starts, admm)
         if "M-ADMM" in r:
             for b, p in enumerate(sorted(TABLE41, reverse=True)):
                 lam = r["M-ADMM"].lam_rp[b, 1:].tolist()
@@ -214,7 +219,7 @@ def main() -> None:
         iterations_to_rmsr(square, ((1.8, ladder), (1.5, ladder), (1.2, ladder)), 500 if args.quick else 20000)
     if args.only in (0, 42):
         example2("sphere (Table 4.2)", sphere, (1, 5, 7), TABLE42, iters, level, args.step, methods, args.init,
-                 args.n_starts)
+                 args.n_starts, admm)
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ from scipy.optimize import minimize
 from scipy.sparse.linalg import eigsh
 
 from torchsurf.errors import InputError
+from torchsurf.loop import item_median
 from torchsurf.spectral import (
     Graphs,
     cat_graphs,
@@ -29,7 +30,7 @@ from torchsurf.spectral import (
 )
 from torchsurf.spectral.examples import octahedron_sphere
 from torchsurf.spectral.prox import edge_prox, project_q_sphere
-from torchsurf.spectral.subspace import append_orthonormal, project_out
+from torchsurf.spectral.subspace import append_orthonormal, project_out, scaled_basis
 from torchsurf.structures import Meshes
 
 LAMBDA_GT = (0.0463, 0.1114, 0.1143, 0.2361, 0.3067, 0.3294, 0.4410)
@@ -151,27 +152,56 @@ def test_project_q_sphere_is_a_stationary_point_on_the_sphere():
 
 
 def test_admm_t_step_is_the_weighted_projection():
-    """t+ = argmin t^T D t - 2 t^T h over Phi^T t = 0 (spec §4.2) against a KKT solve."""
+    """t+ = argmin t^T D t - 2 t^T h over Phi^T t = 0 (spec §4.2) against a KKT solve; with
+    per-edge penalties beta_e (edge_penalty="adaptive") the step minimises
+    beta/2 |t - g1 + rho1/beta|^2 + sum_c beta_c/2 |(S t)_c - g2_c + rho2_c/beta_c|^2."""
     from torchsurf.spectral.admm import ADMMScheme
 
     g = grid_graph(5, 6, diagonal="parallel")
-    n = g.n_verts
+    n, m = g.n_verts, g.edges.shape[0]
     gen = torch.Generator().manual_seed(4)
     Phi = torch.randn(n, 3, dtype=torch.float64, generator=gen)
     D = 1 + g.valence().double()
     owner = g.vertex_batch
     dbasis = torch.zeros(n, 0, dtype=torch.float64)
+    basis = torch.zeros(n, 0, dtype=torch.float64)
     for j in range(3):
         dbasis = append_orthonormal(dbasis, Phi[:, j] / D.sqrt(), owner, 1)
+        basis = append_orthonormal(basis, Phi[:, j], owner, 1)
+    Q = scaled_basis(basis, 1 / D.sqrt(), owner, 1)  # the same projector, from the unweighted basis
+    torch.testing.assert_close(Q @ Q.T, dbasis @ dbasis.T, rtol=0, atol=1e-13)
     h = torch.randn(n, dtype=torch.float64, generator=gen)
     t = project_out(dbasis, h / D.sqrt(), owner, 1) / D.sqrt()
-    kkt = torch.zeros(n + 3, n + 3, dtype=torch.float64)
-    kkt[:n, :n], kkt[:n, n:], kkt[n:, :n] = torch.diag(D), Phi, Phi.T
-    ref = torch.linalg.solve(kkt, torch.cat([h, torch.zeros(3, dtype=torch.float64)]))[:n]
-    torch.testing.assert_close(t, ref, rtol=1e-12, atol=1e-12)
-    scheme = ADMMScheme(g, torch.tensor([1.5]), dbasis, torch.randn(n, dtype=torch.float64, generator=gen))
+
+    def kkt_solve(diag, rhs):
+        kkt = torch.zeros(n + 3, n + 3, dtype=torch.float64)
+        kkt[:n, :n], kkt[:n, n:], kkt[n:, :n] = torch.diag(diag), Phi, Phi.T
+        return torch.linalg.solve(kkt, torch.cat([rhs, torch.zeros(3, dtype=torch.float64)]))[:n]
+
+    torch.testing.assert_close(t, kkt_solve(D, h), rtol=1e-12, atol=1e-12)
+    scheme = ADMMScheme(g, torch.tensor([1.5]), basis, torch.randn(n, dtype=torch.float64, generator=gen))
     state = scheme.step(scheme.init(), torch.ones(1, dtype=torch.bool))
     assert float((Phi.T @ state["t"]).abs().max()) < 1e-12
+    # per-edge penalties: the normal equations of the weighted quadratic, under Phi^T t = 0
+    state = {**state, "beta_e": 5.0 * (1 + 9 * torch.rand(m, dtype=torch.float64, generator=gen)),
+             "rho1": torch.randn(n, dtype=torch.float64, generator=gen),
+             "rho2": torch.randn(2 * m, dtype=torch.float64, generator=gen)}
+    i, j = g.edges[:, 0], g.edges[:, 1]
+    S = torch.zeros(2 * m, n, dtype=torch.float64)
+    S[torch.arange(m), i], S[m + torch.arange(m), j] = 1.0, 1.0
+    bc = torch.cat([state["beta_e"]] * 2)
+    target = state["g2"] - state["rho2"] / bc
+    rhs = 5.0 * (state["g1"] - state["rho1"] / 5.0) + S.T @ (bc * target)
+    ref = kkt_solve(5.0 + S.T @ bc, rhs)
+    torch.testing.assert_close(scheme.step(state, torch.ones(1, dtype=torch.bool))["t"], ref, rtol=1e-11, atol=1e-12)
+
+
+def test_item_median_per_item():
+    gen = torch.Generator().manual_seed(0)
+    owner = torch.tensor([2, 0, 1, 0, 2, 2, 1, 0, 0, 2, 1, 1, 1])
+    x = torch.randn(owner.numel(), dtype=torch.float64, generator=gen)
+    ref = torch.stack([x[owner == b].median() for b in range(3)])  # torch's median is the lower one
+    torch.testing.assert_close(item_median(x, owner, 3), ref, rtol=0, atol=0)
 
 
 def test_graph_builders_and_bad_input():

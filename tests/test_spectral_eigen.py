@@ -12,7 +12,10 @@ from torchsurf.spectral import (
     edge_list_graph,
     grid_graph,
     mesh_graph,
+    ols_eigenvalue,
     p_eigenpairs,
+    psi,
+    psi_inv,
 )
 from torchsurf.spectral.admm import ADMMScheme
 from torchsurf.spectral.eigen import incremental_eigenpairs, random_start
@@ -94,9 +97,8 @@ def test_admm_restart_breaks_the_sign_flip_cycle_on_a_sphere():
     v, f = icosphere(2)
     g = mesh_graph(Meshes([v], [f]))
     ref = reference(g, 4)
-    sqrt_d = torch.sqrt(1 + g.valence().double())
-    dbasis = (1 / sqrt_d / (1 / sqrt_d).norm())[:, None]
-    plain = run(ADMMScheme(g, torch.tensor([2.0]), dbasis, random_start(g, 2), restart=False), max_iter=1500,
+    ones = torch.ones(g.n_verts, 1, dtype=torch.float64)
+    plain = run(ADMMScheme(g, torch.tensor([2.0]), ones / ones.norm(), random_start(g, 2), restart=False), max_iter=1500,
                 tol=1e-12, progress=False)
     assert not bool(plain.converged[0])
     assert float(transformed_rayleigh_quotient(g, plain.state["t"], 2.0)) - ref[1] > 1e-6
@@ -105,6 +107,30 @@ def test_admm_restart_breaks_the_sign_flip_cycle_on_a_sphere():
     assert np.abs(r.lam_rp[0].numpy() - ref).max() < 1e-8
     assert np.abs(r.lam_ols[0].numpy() - ref).max() < 1e-8
     assert float(r.porth.max()) < 1e-12
+
+
+def test_admm_adaptive_edge_penalties_break_the_nodal_cycle():
+    """p = 1.8 on the 9 x 9 square: f2 is zero on 9 vertices (a nodal line). With one beta the
+    exact per-edge prox keeps pushing the copies there off 0 and M-ADMM cycles (RMSR ~1e-5);
+    raising beta_e on those edges only lets it converge (RMSR ~1e-7 in the same 1500 steps)."""
+    g = grid_graph(9, diagonal="parallel")
+    f2 = torch.as_tensor(eigsh(g.laplacian().to_dense().numpy(), k=2, sigma=-1e-3, which="LM")[1][:, 1])
+    assert int((f2.abs() < 1e-12).sum()) == 9
+    ones = torch.ones(g.n_verts, 1, dtype=torch.float64)
+    rmsr, beta_e = {}, {}
+    for mode in ("fixed", "adaptive"):
+        out = run(ADMMScheme(g, torch.tensor([1.8]), ones / ones.norm(), psi(f2, 1.8), edge_penalty=mode),
+                  max_iter=1500, tol=0.0, progress=False)
+        rmsr[mode] = float(ols_eigenvalue(g, psi_inv(out.state["t"], 1.8), 1.8)[1][0])
+        beta_e[mode] = out.state["beta_e"]
+    assert rmsr["fixed"] > 3e-6 and rmsr["adaptive"] < 1e-6
+    assert bool((beta_e["fixed"] == 5).all())
+    raised = beta_e["adaptive"] > 5
+    assert 0 < int(raised.sum()) < g.edges.shape[0] // 2  # a minority of the edges
+    top = beta_e["adaptive"] == beta_e["adaptive"].max()
+    assert bool((f2.abs() < 1e-12)[g.edges[top]].any(1).all())  # the largest penalties sit at the nodal line
+    with pytest.raises(InputError, match="edge_penalty"):
+        ADMMScheme(g, torch.tensor([1.8]), ones / ones.norm(), psi(f2, 1.8), edge_penalty="growing")
 
 
 def test_candidate_starts_keep_the_lowest_rayleigh_quotient_per_graph():

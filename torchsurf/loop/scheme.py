@@ -76,6 +76,15 @@ def item_sum(x: Tensor, index: Optional[Tensor], n_items: int) -> Tensor:
     return out.index_add_(0, index.to(rows.device), rows)
 
 
+def item_median(x: Tensor, index: Tensor, n_items: int) -> Tensor:
+    """``(n_items,)`` per-item (lower) median of ``x`` ``(N,)`` (every item must own a row): one
+    stable sort by value, then one by item, so each item's values lie sorted in one run."""
+    order = torch.argsort(x, stable=True)
+    order = order[torch.argsort(index[order], stable=True)]
+    counts = torch.bincount(index, minlength=n_items)
+    return x[order[torch.cumsum(counts, 0) - counts + (counts - 1) // 2]]
+
+
 def item_norm(x: Tensor, index: Optional[Tensor], n_items: int) -> Tensor:
     """Per-item Euclidean (Frobenius) norm of ``x`` ``(N, ...)``; returns ``(n_items,)`` float64.
 

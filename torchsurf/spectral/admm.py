@@ -22,6 +22,15 @@ for the symmetric f2 of the square grid) is not a fixed point. Near ``z = 0`` an
 moves the copy off 0 by about ``(c r / beta)^(1/(2-r))`` whatever ``rho`` is. The iterates then
 cycle close to the eigenvector (square, p = 1.8, beta = 5: RMSR periodically between 4e-6 and 3e-5, repeating
 every 30 iterations). A larger ``beta`` shrinks the cycle but slows the approach in proportion.
+
+Adaptive edge penalties (``edge_penalty="adaptive"``, an option, not in the thesis) raise
+``beta`` only where the cycle lives. ADMM may give every constraint its own penalty: edge ``e``'s
+copy ``g2_e = S_e t`` gets ``beta_e`` (prox weight ``gamma_e = beta_e / w_e^(p/2)``, dual step
+``beta_e``), and the t-step's ``D = I + S^T diag(beta_e / beta) S`` stays diagonal. Every
+:data:`ADAPT_EVERY` iterations an edge whose primal residual ``|S_e t - g2_e|`` exceeds
+:data:`ADAPT_RATIO` times its graph's median (and is not negligible) doubles its ``beta_e``, up to
+:data:`ADAPT_CAP` ``beta``. On the square at p = 1.8 the 70 edges at f2's nodal line are the ones
+raised, and RMSR falls to ~3e-8 in 2000 iterations instead of cycling at 4e-6 - 3e-5.
 """
 
 from __future__ import annotations
@@ -29,18 +38,23 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from ..loop import Scheme, State, item_norm, item_sum, relative_change
+from ..errors import InputError
+from ..loop import Scheme, State, item_median, item_norm, item_sum, relative_change
 from ..structures.graphs import Graphs
 from .pgd import q_normalize
 from .plaplacian import check_exponent, transformed_rayleigh_quotient
 from .prox import edge_prox, project_q_sphere
-from .subspace import project_out
+from .subspace import project_out, scaled_basis
+
+EDGE_PENALTIES = ("fixed", "adaptive")
+#: adaptive edge penalties: check period (iterations), residual ratio to the graph's median, cap (x beta)
+ADAPT_EVERY, ADAPT_RATIO, ADAPT_CAP = 50, 10.0, 32.0
 
 
 class ADMMScheme(Scheme):
     """M-ADMM for the next eigenvector of every graph of a union.
 
-    State (packed): ``t``, ``g1``, ``rho1`` ``(N,)``; ``g2``, ``rho2`` ``(2M,)``.
+    State (packed): ``t``, ``g1``, ``rho1`` ``(N,)``; ``g2``, ``rho2`` ``(2M,)``; ``beta_e`` ``(M,)``.
     Start (spec §4.6): ``t0`` projected and q-normalised, ``g1 = t0``, ``g2 = S t0``,
     ``rho = 0``. Residual: ``max(||t+ - t|| / ||t||, ||A t - g|| / ||A t||)`` per graph: the
     thesis's relative change (4.49) plus the primal residual, which rules out the false stop
@@ -48,21 +62,27 @@ class ADMMScheme(Scheme):
 
     Args:
         graphs: B graphs; p: ``(B,)`` exponents in ``(1, 2]``.
-        dbasis: ``(N, K)`` per-graph orthonormal basis of ``D^{-1/2} Phi~`` (so that the
-            t-step is ``D^{-1/2} (I - Q Q^T) D^{-1/2} h``, spec §4.2).
+        basis: ``(N, K)`` per-graph orthonormal basis of ``Phi~`` (the t-step is
+            ``D^{-1/2} (I - Q Q^T) D^{-1/2} h`` with ``Q`` an orthonormal basis of ``D^{-1/2} Phi~``,
+            spec §4.2).
         t0: ``(N,)`` start.
         beta: penalty; sq_alpha, sq_tol, sq_max_iter: Sq-GPM settings; prox: keyword
             arguments of :func:`~torchsurf.spectral.prox.edge_prox`.
         restart: restart a graph whose ``g1`` flips sign (module docstring); ``False``: the
             thesis's iteration as is.
+        edge_penalty: ``"fixed"`` (``beta`` on every edge, the thesis) or ``"adaptive"`` (module
+            docstring).
     """
 
     main_key = "t"
 
-    def __init__(self, graphs: Graphs, p: Tensor, dbasis: Tensor, t0: Tensor, beta: float = 5.0,
+    def __init__(self, graphs: Graphs, p: Tensor, basis: Tensor, t0: Tensor, beta: float = 5.0,
                  sq_alpha: float = 1.0, sq_tol: float = 1e-12, sq_max_iter: int = 100, prox: dict | None = None,
-                 restart: bool = True):
-        self.graphs, self.p, self.dbasis = graphs, check_exponent(graphs, p), dbasis
+                 restart: bool = True, edge_penalty: str = "fixed"):
+        if edge_penalty not in EDGE_PENALTIES:
+            raise InputError(f"M-ADMM edge_penalty must be one of {EDGE_PENALTIES}, got {edge_penalty!r}")
+        self.graphs, self.p, self.basis = graphs, check_exponent(graphs, p), basis
+        self.adaptive = edge_penalty == "adaptive"
         self.n_items = len(graphs)
         self.vb, self.eb = graphs.vertex_batch, graphs.edge_batch
         self.eb2 = torch.cat([self.eb, self.eb])
@@ -70,16 +90,25 @@ class ADMMScheme(Scheme):
         self.beta, self.restart = beta, restart
         self.sq = {"alpha": sq_alpha, "tol": sq_tol, "max_iter": sq_max_iter}
         self.prox = prox or {}
-        self.sqrt_d = torch.sqrt(1 + graphs.valence().to(t0))
         self.i, self.j = graphs.edges[:, 0], graphs.edges[:, 1]
-        pe = self.p[self.eb]
-        self.pe = pe
-        self.gamma = beta / graphs.weights ** (pe / 2)
-        u = self.sqrt_d * t0
-        self.t0 = q_normalize(graphs, project_out(dbasis, u, self.vb, self.n_items) / self.sqrt_d, self.q)
+        self.pe = self.p[self.eb]
+        self.beta0 = torch.full_like(graphs.weights, beta).to(t0)
+        self._weighting = None
+        sqrt_d, dbasis = self._weighted(self.beta0)
+        self.t0 = q_normalize(graphs, project_out(dbasis, sqrt_d * t0, self.vb, self.n_items) / sqrt_d, self.q)
+
+    def _weighted(self, beta_e: Tensor) -> tuple[Tensor, Tensor]:
+        """``sqrt(D)`` ``(N,)`` and the orthonormal basis of ``D^{-1/2} Phi~`` for edge penalties
+        ``beta_e`` (``D = I + S^T diag(beta_e / beta) S``), recomputed only when they change."""
+        if self._weighting is None or not torch.equal(self._weighting[0], beta_e):
+            ratio = beta_e / self.beta
+            sqrt_d = torch.sqrt(self._select_adjoint(torch.cat([ratio, ratio])) + 1)
+            self._weighting = (beta_e, sqrt_d, scaled_basis(self.basis, 1 / sqrt_d, self.vb, self.n_items))
+        return self._weighting[1:]
 
     def item_index(self):
-        return {"t": self.vb, "g1": self.vb, "rho1": self.vb, "g2": self.eb2, "rho2": self.eb2}
+        return {"t": self.vb, "g1": self.vb, "rho1": self.vb, "g2": self.eb2, "rho2": self.eb2, "beta_e": self.eb,
+                "steps": None}
 
     def _select(self, t: Tensor) -> Tensor:
         """``S t`` ``(2M,)``."""
@@ -91,32 +120,51 @@ class ADMMScheme(Scheme):
         return torch.zeros(self.graphs.n_verts, dtype=x.dtype, device=x.device) \
             .index_add_(0, self.i, x[:m]).index_add_(0, self.j, x[m:])
 
-    def _start(self, t: Tensor) -> State:
+    def _start(self, t: Tensor, beta_e: Tensor) -> State:
         """ADMM state started at ``t`` (spec §4.6): ``g1 = t / ||t||_q``, ``g2 = S t``, ``rho = 0``."""
         g2 = self._select(t)
         return {"t": t.clone(), "g1": q_normalize(self.graphs, t, self.q), "g2": g2, "rho1": torch.zeros_like(t),
-                "rho2": torch.zeros_like(g2)}
+                "rho2": torch.zeros_like(g2), "beta_e": beta_e}
 
     def init(self) -> State:
-        return self._start(self.t0)
+        return {**self._start(self.t0, self.beta0), "steps": torch.zeros((), dtype=torch.long, device=self.t0.device)}
 
     def step(self, state: State, active: Tensor) -> State:
-        b = self.beta
-        h = (state["g1"] - state["rho1"] / b) + self._select_adjoint(state["g2"] - state["rho2"] / b)
-        t = project_out(self.dbasis, h / self.sqrt_d, self.vb, self.n_items) / self.sqrt_d
+        b, be = self.beta, state["beta_e"]
+        be2 = torch.cat([be, be])
+        sqrt_d, dbasis = self._weighted(be)
+        h = (state["g1"] - state["rho1"] / b) + self._select_adjoint((be2 * state["g2"] - state["rho2"]) / b)
+        t = project_out(dbasis, h / sqrt_d, self.vb, self.n_items) / sqrt_d
         g1 = project_q_sphere(t + state["rho1"] / b, self.q, self.vb, self.n_items, state["g1"], **self.sq)
         st = self._select(t)
-        s = st + state["rho2"] / b
+        s = st + state["rho2"] / be2
         m = self.i.shape[0]
-        z1, z2 = edge_prox(s[:m], s[m:], self.gamma, self.pe, (state["g2"][:m], state["g2"][m:]), **self.prox)
+        gamma = be / self.graphs.weights ** (self.pe / 2)
+        z1, z2 = edge_prox(s[:m], s[m:], gamma, self.pe, (state["g2"][:m], state["g2"][m:]), **self.prox)
         g2 = torch.cat([z1, z2])
-        new = {"t": t, "g1": g1, "g2": g2, "rho1": state["rho1"] + b * (t - g1), "rho2": state["rho2"] + b * (st - g2)}
+        steps = state["steps"] + 1
+        new = {"t": t, "g1": g1, "g2": g2, "rho1": state["rho1"] + b * (t - g1), "rho2": state["rho2"] + be2 * (st - g2),
+               "beta_e": self._adapt(be, st - g2, t) if self.adaptive and int(steps) % ADAPT_EVERY == 0 else be,
+               "steps": steps}
         if self.restart:
             flip = item_sum(g1 * state["g1"], self.vb, self.n_items) < 0
             if bool(flip.any()):
-                fresh = self._start(t)
-                new = {key: torch.where(flip[self.item_index()[key]], fresh[key], val) for key, val in new.items()}
+                fresh = {**self._start(t, new["beta_e"]), "steps": steps}
+                index = self.item_index()
+                new = {key: val if index[key] is None else torch.where(flip[index[key]], fresh[key], val)
+                       for key, val in new.items()}
         return new
+
+    def _adapt(self, beta_e: Tensor, gap: Tensor, t: Tensor) -> Tensor:
+        """``beta_e`` doubled on the edges whose primal residual ``|S_e t - g2_e|`` (``gap``
+        ``(2M,)``) exceeds :data:`ADAPT_RATIO` times their graph's median and ``1e-10 max|t|``."""
+        m = beta_e.shape[0]
+        res = torch.sqrt(gap[:m] ** 2 + gap[m:] ** 2)
+        peak = torch.zeros(self.n_items, dtype=t.dtype, device=t.device).scatter_reduce(
+            0, self.vb, t.abs(), "amax", include_self=False)
+        grow = (res > ADAPT_RATIO * item_median(res, self.eb, self.n_items)[self.eb]) \
+            & (res > 1e-10 * peak[self.eb]) & (beta_e < ADAPT_CAP * self.beta)
+        return torch.where(grow, 2 * beta_e, beta_e)
 
     def residuals(self, state: State, prev: State) -> Tensor:
         change = relative_change(state["t"], prev["t"], self.vb, self.n_items)

@@ -74,12 +74,12 @@ def random_start(graphs: Graphs, seed: int) -> Tensor:
     return torch.randn(graphs.n_verts, generator=g, dtype=graphs.dtype).to(graphs.device)
 
 
-def _scheme(graphs: Graphs, p: Tensor, basis: Tensor, dbasis: Tensor, t0: Tensor, prm: SpectralParams):
+def _scheme(graphs: Graphs, p: Tensor, basis: Tensor, t0: Tensor, prm: SpectralParams):
     if prm.method == "pgd":
         return PGDScheme(graphs, p, basis, t0, alpha=prm.alpha, line_search=prm.line_search,
                          precondition=prm.precondition, renormalize=prm.renormalize)
-    return ADMMScheme(graphs, p, dbasis, t0, beta=prm.beta, sq_alpha=prm.sq_alpha, sq_tol=prm.sq_tol,
-                      sq_max_iter=prm.sq_max_iter, restart=prm.restart)
+    return ADMMScheme(graphs, p, basis, t0, beta=prm.beta, sq_alpha=prm.sq_alpha, sq_tol=prm.sq_tol,
+                      sq_max_iter=prm.sq_max_iter, restart=prm.restart, edge_penalty=prm.edge_penalty)
 
 
 def p_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str | None = None,
@@ -185,9 +185,7 @@ def incremental_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | d
     B, vb, dtype = len(graphs), graphs.vertex_batch, graphs.dtype
     pv = pt[vb]
     ones = torch.ones(graphs.n_verts, dtype=dtype, device=graphs.device)
-    sqrt_d = torch.sqrt(1 + graphs.valence().to(dtype))
     basis = append_orthonormal(ones[:, None][:, :0], ones, vb, B)
-    dbasis = append_orthonormal(basis[:, :0], ones / sqrt_d, vb, B)
     F = [p_normalize(graphs, ones, pt)]
     iters = [torch.zeros(B, dtype=torch.long)]
     conv = [torch.ones(B, dtype=torch.bool)]
@@ -195,11 +193,10 @@ def incremental_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | d
     for j in range(1, k):
         t0 = starts[j - 1] if starts is not None else random_start(graphs, prm.seed + j)
         tic = time.perf_counter()
-        t, n_it, ok, hist = _best_of(graphs, pt, basis, dbasis, t0 if isinstance(t0, list) else [t0], prm, progress)
+        t, n_it, ok, hist = _best_of(graphs, pt, basis, t0 if isinstance(t0, list) else [t0], prm, progress)
         seconds.append(time.perf_counter() - tic)
         F.append(p_normalize(graphs, psi_inv(t, pv), pt))
         basis = append_orthonormal(basis, t, vb, B)
-        dbasis = append_orthonormal(dbasis, t / sqrt_d, vb, B)
         iters.append(n_it)
         conv.append(ok)
         histories.append(hist)
@@ -207,15 +204,15 @@ def incremental_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | d
                      torch.tensor(seconds), histories)
 
 
-def _best_of(graphs: Graphs, p: Tensor, basis: Tensor, dbasis: Tensor, t0s: list[Tensor], prm: SpectralParams,
+def _best_of(graphs: Graphs, p: Tensor, basis: Tensor, t0s: list[Tensor], prm: SpectralParams,
              progress: bool) -> tuple[Tensor, Tensor, Tensor, object]:
     """One scheme run from each of the ``S`` packed starts ``t0s`` (side by side, as ``S`` copies
     of the union); per graph the result of lowest ``R~_p``: ``t`` ``(N,)``, its iterations and
     convergence ``(B,)`` and the run's history."""
     S, B, N = len(t0s), len(graphs), graphs.n_verts
     union = graphs if S == 1 else cat_graphs([graphs] * S)
-    out = run(_scheme(union, p.repeat(S), basis.repeat(S, 1), dbasis.repeat(S, 1),
-                      torch.cat(t0s).to(graphs.dtype), prm), max_iter=prm.max_iter, tol=prm.tol, progress=progress)
+    out = run(_scheme(union, p.repeat(S), basis.repeat(S, 1), torch.cat(t0s).to(graphs.dtype), prm),
+              max_iter=prm.max_iter, tol=prm.tol, progress=progress)
     if S == 1:
         return out.state["t"], out.iterations, out.converged, out.history
     t = out.state["t"].reshape(S, N)

@@ -14,6 +14,7 @@ from ..ops.graphs import MESH_WEIGHTS
 METHODS = ("admm", "pgd")
 INITS = ("random", "continuation", "p2")
 PRECONDITIONERS = ("none", "degree")
+EDGE_PENALTIES = ("fixed", "adaptive")
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,10 @@ class SpectralParams:
         beta: M-ADMM penalty (thesis 5).
         restart: M-ADMM restarts a graph whose ``g1`` flips to the antipode (a sign-flip cycle
             of the non-convex splitting; not in the thesis, see :mod:`~torchsurf.spectral.admm`).
+        edge_penalty: M-ADMM penalty per edge, ``"fixed"`` (``beta`` everywhere, the thesis) or
+            ``"adaptive"`` (raised where an edge's residual stays far above its graph's median,
+            which breaks the cycle at nodal vertices for p in (1.5, 2); not in the thesis, see
+            :mod:`~torchsurf.spectral.admm`).
         sq_alpha, sq_tol, sq_max_iter: Sq-GPM (q-sphere projection) step and stop rule.
         p: exponent of the segmentation eigenvectors.
         k: number of segments.
@@ -62,6 +67,7 @@ class SpectralParams:
     renormalize: bool = False
     beta: float = 5.0
     restart: bool = True
+    edge_penalty: str = "fixed"
     sq_alpha: float = 1.0
     sq_tol: float = 1e-12
     sq_max_iter: int = 100
@@ -74,6 +80,7 @@ class SpectralParams:
 
     def __post_init__(self):
         check_choices(self, {"method": METHODS, "init": INITS, "precondition": PRECONDITIONERS,
+                             "edge_penalty": EDGE_PENALTIES,
                              "weights": MESH_WEIGHTS}, "spectral")
         check_positive(self, ("alpha", "beta", "sq_alpha", "sq_tol", "continuation_step"), "spectral")
         if not self.tol >= 0:

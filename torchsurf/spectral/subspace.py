@@ -34,3 +34,12 @@ def append_orthonormal(basis: Tensor, v: Tensor, owner: Tensor, n_items: int) ->
     v = project_out(basis, v, owner, n_items)
     norm = item_sum(v * v, owner, n_items).sqrt()
     return torch.cat([basis, (v / norm[owner])[:, None]], 1)
+
+
+def scaled_basis(basis: Tensor, scale: Tensor, owner: Tensor, n_items: int) -> Tensor:
+    """``(N, K)`` per-graph orthonormal basis of the span of ``diag(scale) basis``
+    (``scale`` ``(N,)``, e.g. ``D^{-1/2}`` for the D-weighted projection of M-ADMM's t-step)."""
+    out = basis[:, :0]
+    for k in range(basis.shape[1]):
+        out = append_orthonormal(out, basis[:, k] * scale, owner, n_items)
+    return out
