@@ -10,11 +10,11 @@ from dataclasses import dataclass
 from ..config import check_choices, check_positive, parameter_source, typed_fields
 from ..errors import InputError
 from ..ops.graphs import MESH_WEIGHTS
+from .admm import EDGE_PENALTIES
 
 METHODS = ("admm", "pgd")
 INITS = ("random", "continuation", "p2")
 PRECONDITIONERS = ("none", "degree")
-EDGE_PENALTIES = ("fixed", "adaptive")
 
 
 @dataclass(frozen=True)
