@@ -29,8 +29,9 @@ copy ``g2_e = S_e t`` gets ``beta_e`` (prox weight ``gamma_e = beta_e / w_e^(p/2
 ``beta_e``), and the t-step's ``D = I + S^T diag(beta_e / beta) S`` stays diagonal. Every
 :data:`ADAPT_EVERY` iterations an edge whose primal residual ``|S_e t - g2_e|`` exceeds
 :data:`ADAPT_RATIO` times its graph's median (and is not negligible) doubles its ``beta_e``, up to
-:data:`ADAPT_CAP` ``beta``. On the square at p = 1.8 the 70 edges at f2's nodal line are the ones
-raised, and RMSR falls to ~3e-8 in 2000 iterations instead of cycling at 4e-6 - 3e-5.
+:data:`ADAPT_CAP` ``beta``. On the square at p = 1.8, from psi_p of the p = 2 f2, 100 of 616 edges
+are raised (56 of the 70 at f2's nodal line, and all edges raised to the cap are there), and
+RMSR is 2.3e-8 after 2000 iterations instead of cycling at 4e-6 - 3e-5.
 """
 
 from __future__ import annotations
