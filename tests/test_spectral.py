@@ -132,6 +132,24 @@ def test_edge_prox_matches_brute_force(p):
         assert energy([float(z1[i]), float(z2[i])]) <= best * (1 + 1e-9) + 1e-15, (i, v[i], gam[i])
 
 
+def test_edge_prox_in_passes_equals_one_pass(monkeypatch):
+    """edge_prox works in passes of PROX_CHUNK edges (cache-sized); the edges are independent,
+    so the passes give the one-pass result, warm start and mixed p = 2 included."""
+    import torchsurf.spectral.prox as prox
+
+    gen = torch.Generator().manual_seed(3)
+    m = 1000
+    v1, v2 = (torch.randn(m, dtype=torch.float64, generator=gen) for _ in range(2))
+    gamma = 0.5 + 10 * torch.rand(m, dtype=torch.float64, generator=gen)
+    p = torch.tensor([1.2, 1.5, 1.8, 2.0], dtype=torch.float64).repeat(m // 4)
+    z0 = (v1 + 0.1, v2 - 0.1)
+    whole = edge_prox(v1, v2, gamma, p, z0)
+    monkeypatch.setattr(prox, "PROX_CHUNK", 97)
+    parts = edge_prox(v1, v2, gamma, p, z0)
+    for a, b in zip(whole, parts):  # to rounding: vectorised pow differs from its scalar tail by an ulp
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-14)
+
+
 def test_project_q_sphere_is_a_stationary_point_on_the_sphere():
     torch.manual_seed(0)
     owner = torch.repeat_interleave(torch.arange(3), torch.tensor([40, 50, 30]))

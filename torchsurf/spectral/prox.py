@@ -106,9 +106,26 @@ def _polar_lower(a: Tensor, nb: Tensor, r: Tensor, tau: Tensor) -> tuple[Tensor,
     return rho * cs, -rho * sn
 
 
+#: edges per pass of :func:`edge_prox`: its candidate tensors hold ~100 samples per edge, so a
+#: pass over 120k edges thrashes the cache (5.5 s against 1.3 s in passes of 8192 edges)
+PROX_CHUNK = 8192
+
+
 def edge_prox(v1: Tensor, v2: Tensor, gamma: Tensor, p: Tensor, z0: tuple[Tensor, Tensor] | None = None,
               n_angles: int = 16, newton_steps: int = 8) -> tuple[Tensor, Tensor]:
-    """Per-edge ``argmin_z H_p(z) + gamma/2 |z - v|²`` (4.73), all inputs ``(M,)`` (``p`` in (1, 2]).
+    """Per-edge ``argmin_z H_p(z) + gamma/2 |z - v|²`` (4.73), all inputs ``(M,)`` (``p`` in (1, 2]),
+    in passes of :data:`PROX_CHUNK` edges (the edges are independent); see :func:`_edge_prox`."""
+    p = p.to(v1).expand_as(v1)
+    gamma = gamma.to(v1).expand_as(v1)
+    parts = [_edge_prox(v1[k:k + PROX_CHUNK], v2[k:k + PROX_CHUNK], gamma[k:k + PROX_CHUNK], p[k:k + PROX_CHUNK],
+                        None if z0 is None else (z0[0][k:k + PROX_CHUNK], z0[1][k:k + PROX_CHUNK]), n_angles,
+                        newton_steps) for k in range(0, v1.shape[0], PROX_CHUNK)]
+    return torch.cat([a for a, _ in parts]), torch.cat([b for _, b in parts])
+
+
+def _edge_prox(v1: Tensor, v2: Tensor, gamma: Tensor, p: Tensor, z0: tuple[Tensor, Tensor] | None,
+               n_angles: int, newton_steps: int) -> tuple[Tensor, Tensor]:
+    """One pass of :func:`edge_prox` (``p``, ``gamma`` expanded to ``(M,)``).
 
     ``p = 2``: closed form ``z = v - (2 delta / gamma) (1, -1)``, ``delta = gamma (v1 - v2) / (gamma + 4)``.
     Otherwise (spec §4.5): map ``v`` into the cone ``A >= |B|`` by the symmetries of ``H_p``,
@@ -121,8 +138,6 @@ def edge_prox(v1: Tensor, v2: Tensor, gamma: Tensor, p: Tensor, z0: tuple[Tensor
     (excess energy <= 1e-14 relative); for p close to 1 (1.05) and |v| > 1 the sampling can miss
     the minimiser.
     """
-    p = p.to(v1).expand_as(v1)
-    gamma = gamma.to(v1).expand_as(v1)
     lin = (p == 2)
     d = gamma * (v1 - v2) / (gamma + 4)
     lin1, lin2 = v1 - 2 * d / gamma, v2 + 2 * d / gamma
