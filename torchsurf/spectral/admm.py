@@ -93,6 +93,7 @@ class ADMMScheme(Scheme):
         self.prox = prox or {}
         self.i, self.j = graphs.edges[:, 0], graphs.edges[:, 1]
         self.pe = self.p[self.eb]
+        self.inv_weight = graphs.weights ** (-self.pe / 2)  # gamma_e = beta_e / w_e^(p/2)
         self.beta0 = torch.full_like(graphs.weights, beta).to(t0)
         self._weighting = None
         sqrt_d, dbasis = self._weighted(self.beta0)
@@ -140,8 +141,7 @@ class ADMMScheme(Scheme):
         st = self._select(t)
         s = st + state["rho2"] / be2
         m = self.i.shape[0]
-        gamma = be / self.graphs.weights ** (self.pe / 2)
-        z1, z2 = edge_prox(s[:m], s[m:], gamma, self.pe, (state["g2"][:m], state["g2"][m:]), **self.prox)
+        z1, z2 = edge_prox(s[:m], s[m:], be * self.inv_weight, self.pe, (state["g2"][:m], state["g2"][m:]), **self.prox)
         g2 = torch.cat([z1, z2])
         steps = state["steps"] + 1
         new = {"t": t, "g1": g1, "g2": g2, "rho1": state["rho1"] + b * (t - g1), "rho2": state["rho2"] + be2 * (st - g2),
