@@ -11,6 +11,7 @@ from torchsurf.spectral import (
     cat_graphs,
     edge_list_graph,
     grid_graph,
+    laplacian_eigenpairs,
     mesh_graph,
     ols_eigenvalue,
     p_eigenpairs,
@@ -150,3 +151,48 @@ def test_candidate_starts_keep_the_lowest_rayleigh_quotient_per_graph():
         ref = alone[int(pick[g])]
         torch.testing.assert_close(both.f[ptr[g]:ptr[g + 1]], ref.f[ptr[g]:ptr[g + 1]], rtol=0, atol=1e-12)
         assert int(both.iterations[g, 1]) == int(ref.iterations[g, 1])
+
+
+@pytest.mark.parametrize("shape", [(9, 7), (50, 40)])  # dense LAPACK path, shift-invert Lanczos path
+def test_laplacian_eigenpairs_closed_form_of_grids(shape):
+    """4-neighbour grid, unit weights: lambda = (2 - 2 cos(pi a / nx)) + (2 - 2 cos(pi b / ny));
+    a union of two grids gives each its own eigenpairs, orthonormal, column 0 constant."""
+    ny, nx = shape
+    union = cat_graphs([grid_graph(ny, nx), grid_graph(4, 5)])
+    vals, vecs = laplacian_eigenpairs(union, 6)
+    closed = [sorted(4 - 2 * np.cos(np.pi * a / m) - 2 * np.cos(np.pi * b / n) for a in range(m) for b in range(n))[:6]
+              for m, n in ((nx, ny), (5, 4))]
+    np.testing.assert_allclose(vals.numpy(), np.array(closed), rtol=0, atol=1e-10)
+    L = union.laplacian().to_dense()
+    assert float((L @ vecs - vecs * vals[union.vertex_batch]).abs().max()) < 1e-10
+    ptr = union.vertex_ptr.tolist()
+    for lo, hi in zip(ptr[:-1], ptr[1:]):
+        block = vecs[lo:hi]
+        torch.testing.assert_close(block.T @ block, torch.eye(6, dtype=torch.float64), rtol=0, atol=1e-10)
+        assert float(block[:, 0].std()) < 1e-10
+
+
+@pytest.mark.parametrize("init", ["p2", "continuation"])
+def test_p2_and_continuation_start_from_the_exact_linear_eigenvectors(monkeypatch, init):
+    """The first level below p = 2 starts from psi_p of the eigenvectors of D - W (the square's
+    f3 / f4 lie 2.5% apart, where the iterative schemes at p = 2 mix them)."""
+    from torchsurf.spectral import eigen
+
+    seen = []
+    inner = eigen.incremental_eigenpairs
+
+    def spy(graphs, p, k, params=None, progress=False, starts=None):
+        seen.append((p, starts))
+        return inner(graphs, p, k, params, progress, starts)
+
+    monkeypatch.setattr(eigen, "incremental_eigenpairs", spy)
+    g = grid_graph(15, diagonal="parallel")
+    r = p_eigenpairs(g, 1.9, 4, init=init, n_starts=2, continuation_step=0.1, max_iter=2, continuation_iter=2,
+                     method="pgd")
+    assert len(seen) == 1 and float(torch.as_tensor(seen[0][0]).flatten()[0]) == pytest.approx(1.9)
+    vecs = laplacian_eigenpairs(g, 5)[1]
+    for j, cands in enumerate(seen[0][1], start=1):
+        assert len(cands) == min(2, 5 - j)  # continuation also carries a spare fifth column
+        for s, start in enumerate(cands):
+            torch.testing.assert_close(start, psi(vecs[:, j + s], 1.9), rtol=0, atol=1e-12)
+    assert r.iterations[0].tolist() == [0, 2, 2, 2]  # no scheme iterations at p = 2

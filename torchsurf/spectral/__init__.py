@@ -3,6 +3,7 @@
 * :mod:`.plaplacian`: ``psi_p``, ``-Delta_p``, ``E_p``, ``R_p`` and their gradients;
 * :mod:`.pgd`, :mod:`.admm`, :mod:`.prox`, :mod:`.subspace`: M-PGD and M-ADMM schemes;
 * :mod:`.eigen`: the incremental computation of the first K eigenpairs;
+* :mod:`.linear`: the ``p = 2`` eigenpairs of ``D - W`` by scipy (the starts of ``init: p2``);
 * :mod:`.estimates`: ``lambda_OLS``, RMSR and pOrth;
 * :mod:`.segmentation`: k-way segmentation from the eigenvector embedding.
 """
@@ -17,6 +18,7 @@ from ..structures.graphs import (
 )
 from .eigen import EigenResult, p_eigenpairs
 from .estimates import ols_eigenvalue, p_normalize, p_orthogonality
+from .linear import laplacian_eigenpairs
 from .params import PRESETS, SpectralParams, load_params
 from .plaplacian import (
                          p_energy,
@@ -39,6 +41,7 @@ __all__ = [
                          "edge_list_graph",
                          "grid_graph",
                          "knn_graph",
+                         "laplacian_eigenpairs",
                          "load_params",
                          "mesh_graph",
                          "ols_eigenvalue",

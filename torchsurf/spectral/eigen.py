@@ -21,6 +21,7 @@ from ..loop import run
 from ..structures.graphs import Graphs, cat_graphs
 from .admm import ADMMScheme
 from .estimates import ols_eigenvalue, p_normalize, p_orthogonality
+from .linear import laplacian_eigenpairs
 from .params import SpectralParams, load_params
 from .pgd import PGDScheme
 from .plaplacian import (
@@ -45,7 +46,8 @@ class EigenResult:
             first ``k+1`` is the running maximum of a row).
         iterations: ``(B, K)`` long iterations per eigenvector (0 for the constant).
         converged: ``(B, K)`` bool, the stop rule met before ``max_iter``.
-        seconds: ``(K,)`` wall time of each eigenvector's run (all graphs together).
+        seconds: ``(K,)`` wall time of each eigenvector's run (all graphs together; column 0,
+            the constant, holds the set-up of :func:`p_eigenpairs`' ``p = 2`` starts).
         histories: the :class:`~torchsurf.loop.History` of each run (``K - 1`` entries).
     """
 
@@ -85,12 +87,14 @@ def _scheme(graphs: Graphs, p: Tensor, basis: Tensor, t0: Tensor, prm: SpectralP
 def p_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str | None = None,
                  progress: bool = False, starts: list[Tensor] | None = None, **overrides) -> EigenResult:
     """The first ``k`` p-eigenpairs of every graph (see :func:`incremental_eigenpairs`), from
-    random starts (``params.init = "random"``, the thesis) or by continuation in ``p``
-    (``"continuation"``, spec §7.6, not in the thesis): the eigenpairs are computed at ``p = 2``,
-    then at ``p`` moved in steps of ``params.continuation_step`` to each graph's ``p``,
-    each level started from the previous level's eigenvectors ``t0 = psi_p(f)`` (intermediate
-    levels run at most ``params.continuation_iter`` iterations). Same arguments and result as
-    :func:`incremental_eigenpairs`; ``EigenResult.iterations`` and ``seconds`` sum all levels.
+    random starts (``params.init = "random"``, the thesis), from ``psi_p`` of the ``p = 2``
+    eigenvectors (``"p2"``) or by continuation in ``p`` (``"continuation"``, spec §7.6): the
+    eigenpairs at ``p = 2`` (exact, :func:`~torchsurf.spectral.linear.laplacian_eigenpairs`),
+    then at ``p`` moved in steps of ``params.continuation_step`` to each graph's ``p``, each
+    level started from the previous level's eigenvectors ``t0 = psi_p(f)`` (intermediate levels
+    run at most ``params.continuation_iter`` iterations); neither is in the thesis. Same
+    arguments and result as :func:`incremental_eigenpairs`; ``EigenResult.iterations`` and
+    ``seconds`` sum all levels, the ``p = 2`` eigensolve in ``seconds[0]``.
     """
     prm = load_params(params, overrides)
     pt = check_exponent(graphs, p)
@@ -98,13 +102,12 @@ def p_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str 
         return incremental_eigenpairs(graphs, pt, k, prm, progress, starts)
     if prm.init == "p2":
         S = prm.n_starts
-        base = incremental_eigenpairs(graphs, 2.0, min(k + S - 1, int(graphs.num_verts_per_graph.min())), prm,
-                                      progress)
+        tic = time.perf_counter()
+        _, base = laplacian_eigenpairs(graphs, min(k + S - 1, int(graphs.num_verts_per_graph.min())))
         pv = pt[graphs.vertex_batch]
-        cands = [[psi(base.f[:, i], pv) for i in range(j, min(j + S, base.f.shape[1]))] for j in range(1, k)]
+        cands = [[psi(base[:, i], pv) for i in range(j, min(j + S, base.shape[1]))] for j in range(1, k)]
         res = incremental_eigenpairs(graphs, pt, k, prm, progress, cands)
-        res.iterations += base.iterations[:, :k]
-        res.seconds += base.seconds[:k]
+        res.seconds[0] += time.perf_counter() - tic - float(res.seconds.sum())
         return res
     schedules = []
     for target in pt.tolist():
@@ -116,7 +119,7 @@ def p_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str 
     order = sorted({lv for sch in schedules for lv in sch}, key=lambda lv: abs(lv - 2))
     S = prm.n_starts
     K = min(k + S - 1, int(graphs.num_verts_per_graph.min())) if S > 1 else k  # spare columns feed the candidates
-    F = [None] * len(graphs)
+    F: dict[int, Tensor] = {}
     its = torch.zeros(len(graphs), K, dtype=torch.long)
     secs = torch.zeros(K, dtype=graphs.dtype)
     final: dict[int, tuple[EigenResult, int]] = {}
@@ -125,8 +128,16 @@ def p_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str 
             items = [b for b, sch in enumerate(schedules) if level in sch and (sch[-1] == level) == final_level]
             if not items:
                 continue
+            if level == 2 and not final_level:  # the linear level: exact, by the eigensolver
+                tic = time.perf_counter()
+                sub = cat_graphs([graphs[b] for b in items])
+                base = laplacian_eigenpairs(sub, K)[1]
+                sub_ptr = sub.vertex_ptr.tolist()
+                F.update({b: base[sub_ptr[i]:sub_ptr[i + 1]] for i, b in enumerate(items)})
+                secs[0] += time.perf_counter() - tic
+                continue
             sub = cat_graphs([graphs[b] for b in items])
-            begin = None if F[items[0]] is None else [
+            begin = None if items[0] not in F else [
                 [torch.cat([psi(F[b][:, i], level) for b in items]) for i in range(j, min(j + S, K))]
                 for j in range(1, K)]
             cap = prm.max_iter if final_level else min(prm.max_iter, prm.continuation_iter)

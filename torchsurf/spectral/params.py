@@ -29,7 +29,7 @@ class SpectralParams:
         init: ``"random"`` (Gaussian starts, the thesis) or ``"continuation"`` (from ``p = 2``
             down to ``p`` in steps of ``continuation_step``, intermediate levels capped at
             ``continuation_iter`` iterations; spec §7.6) or ``"p2"`` (eigenvector ``j`` starts from
-            ``psi_p`` of the ``p = 2`` eigenvectors of the same scheme; not in the thesis).
+            ``psi_p`` of the ``p = 2`` eigenvectors, the exact ones of ``D - W``; not in the thesis).
         n_starts: with ``"p2"`` or ``"continuation"``, eigenvector ``j`` runs from the ``n_starts``
             starts ``psi_p(f_j), ..., psi_p(f_{j+n_starts-1})`` of the previous level (``p = 2``
             for ``"p2"``) side by side and keeps the lowest ``R_p`` (not in the thesis; the

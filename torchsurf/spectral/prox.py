@@ -102,7 +102,8 @@ def _polar_lower(a: Tensor, nb: Tensor, r: Tensor, tau: Tensor) -> tuple[Tensor,
     t0, t1 = torch.atan(ratio), torch.atan(ratio ** (1 / (r - 1)))
     th = t0[:, None] + tau[None, :] * (t1 - t0)[:, None]
     cs, sn, rr = torch.cos(th), torch.sin(th), r[:, None]
-    rho = (sn ** (rr - 1) * a[:, None] - cs ** (rr - 1) * nb[:, None]) / (sn ** (rr - 1) * cs - cs ** (rr - 1) * sn)
+    sp, cp = sn ** (rr - 1), cs ** (rr - 1)
+    rho = (sp * a[:, None] - cp * nb[:, None]) / (sp * cs - cp * sn)
     return rho * cs, -rho * sn
 
 
@@ -161,7 +162,8 @@ def _edge_prox(v1: Tensor, v2: Tensor, gamma: Tensor, p: Tensor, z0: tuple[Tenso
     th = torch.cat([torch.linspace(1e-6, math.pi / 4, n_angles, **like), ends, math.pi / 4 - ends]).expand(a.shape[0], -1)
     th = torch.cat([th, torch.atan2(b.abs()[:, None], tau * a[:, None]).clamp_min(1e-12)], 1)
     cs, sn, rr = torch.cos(th), torch.sin(th), r[:, None]
-    rho = (sn ** (rr - 1) * a[:, None] + cs ** (rr - 1) * b[:, None]) / (cs ** (rr - 1) * sn + sn ** (rr - 1) * cs)
+    sp, cp = sn ** (rr - 1), cs ** (rr - 1)
+    rho = (sp * a[:, None] + cp * b[:, None]) / (cp * sn + sp * cs)
     u1, u2 = rho * cs, rho * sn
     lower = (b < 0)[:, None]
     l1, l2 = _polar_lower(a, b.clamp_max(0).abs(), r, torch.cat([tau, 1 - tau]))
