@@ -196,3 +196,22 @@ def test_p2_and_continuation_start_from_the_exact_linear_eigenvectors(monkeypatc
         for s, start in enumerate(cands):
             torch.testing.assert_close(start, psi(vecs[:, j + s], 1.9), rtol=0, atol=1e-12)
     assert r.iterations[0].tolist() == [0, 2, 2, 2]  # no scheme iterations at p = 2
+
+
+def test_laplacian_preconditioner_removes_the_mesh_conditioning():
+    """M-PGD's step is bound by the graph's conditioning; with M = L(w^(p/2)) + sigma I (the
+    energy's p = 2 Hessian) it converges at p = 2 to eigsh's lambda_2 where the plain and the
+    degree-scaled steps are still far off, and at p = 1.5 it gets the lower quotient."""
+    v, f = icosphere(3)
+    g = mesh_graph(Meshes([v * (1 + 0.2 * v[:, :1])], [f]), weights="kernel")
+    lam2 = float(laplacian_eigenpairs(g, 2)[0][0, 1])
+    kw = {**PGD, "max_iter": 1500, "tol": 1e-10, "seed": 3}
+    runs = {pre: p_eigenpairs(g, 2.0, 2, precondition=pre, **kw) for pre in ("none", "degree", "laplacian")}
+    assert bool(runs["laplacian"].converged[0, 1]) and abs(float(runs["laplacian"].lam_rp[0, 1]) - lam2) < 1e-8
+    for pre in ("none", "degree"):
+        assert not bool(runs[pre].converged[0, 1]) and float(runs[pre].lam_rp[0, 1]) - lam2 > 1e-6
+    at15 = {pre: float(p_eigenpairs(g, 1.5, 2, precondition=pre, **{**kw, "max_iter": 300}).lam_rp[0, 1])
+            for pre in ("none", "laplacian")}
+    assert at15["laplacian"] < 0.9 * at15["none"]
+    with pytest.raises(InputError, match="precondition"):
+        p_eigenpairs(g, 1.5, 2, precondition="jacobi", **PGD)

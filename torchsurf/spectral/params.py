@@ -11,10 +11,10 @@ from ..config import check_choices, check_positive, parameter_source, typed_fiel
 from ..errors import InputError
 from ..ops.graphs import MESH_WEIGHTS
 from .admm import EDGE_PENALTIES
+from .pgd import PRECONDITIONERS
 
 METHODS = ("admm", "pgd")
 INITS = ("random", "continuation", "p2")
-PRECONDITIONERS = ("none", "degree")
 
 
 @dataclass(frozen=True)
@@ -36,7 +36,8 @@ class SpectralParams:
             incremental problem (4.29) has several local minimisers).
         alpha: M-PGD step (the thesis hand-tunes it in ``[1e-4, 1e-1]``).
         line_search: M-PGD Armijo backtracking (off in the thesis).
-        precondition: M-PGD diagonal preconditioner, ``"none"`` or ``"degree"`` (not in the thesis).
+        precondition: M-PGD preconditioner, ``"none"``, ``"degree"`` (diagonal) or ``"laplacian"``
+            (the ``p = 2`` Laplacian, factorised once); not in the thesis.
         renormalize: M-PGD rescales ``t`` to ``||t||_q = 1`` every step.
         beta: M-ADMM penalty (thesis 5).
         restart: M-ADMM restarts a graph whose ``g1`` flips to the antipode (a sign-flip cycle
