@@ -18,7 +18,7 @@ Prints lambda_OLS, lambda_Rp, RMSR, pOrth (at ||f||_p = 1) and iterations beside
 (``--only 3``) the iterations each method needs for f2 to reach each RMSR of a ladder from one start.
 Usage: ``python scripts/reproduce_tables4.py [--quick] [--threads N] [--only 1|41|42|3] [--iters N]
 [--level_iters N] [--step DP] [--methods pgd,admm] [--init p2|continuation] [--n_starts S]
-[--beta B] [--edge_penalty fixed|adaptive]``.
+[--beta B] [--edge_penalty fixed|adaptive] [--relaxation A]``.
 """
 
 from __future__ import annotations
@@ -154,9 +154,14 @@ def iterations_to_rmsr(graphs, cases, cap: int) -> None:
         schemes = {"M-PGD, fixed alpha 0.05 (thesis)": PGDScheme(graphs, p_t([p]), basis, t0, alpha=0.05),
                    "M-PGD, Armijo + renormalise": PGDScheme(graphs, p_t([p]), basis, t0, alpha=1.0, line_search=True,
                                                             renormalize=True),
+                   "M-PGD, Armijo + renormalise + Laplacian preconditioner": PGDScheme(
+                       graphs, p_t([p]), basis, t0, alpha=1.0, line_search=True, renormalize=True,
+                       precondition="laplacian"),
                    "M-ADMM, beta 5 (thesis)": ADMMScheme(graphs, p_t([p]), basis, t0, beta=5.0),
                    "M-ADMM, beta 5, adaptive edge penalties": ADMMScheme(graphs, p_t([p]), basis, t0, beta=5.0,
-                                                                         edge_penalty="adaptive")}
+                                                                         edge_penalty="adaptive"),
+                   "M-ADMM, beta 5, adaptive, relaxation 1.6": ADMMScheme(graphs, p_t([p]), basis, t0, beta=5.0,
+                                                                          edge_penalty="adaptive", relaxation=1.6)}
         print(f"p={p:<4} RMSR <= " + " ".join(f"{x:>7.0e}" for x in targets))
         for label, scheme in schemes.items():
             stop = RMSRStop(graphs, p, targets)
@@ -186,21 +191,22 @@ class RMSRStop(Callback):
 def main() -> None:
     args = parse_args(__doc__, only=(int, 0, ("run only Example 1 (1), Table 4.1 (41), 4.2 (42) or the iteration "
                                          "comparison (3); 0: all")),
-                      iters=(int, 5000, "Example 2: iterations at the final p"),
+                      iters=(int, 5000, "Example 2: iterations at the final p; the iteration comparison's cap"),
                       level_iters=(int, 400, "Example 2: iterations per intermediate p of the continuation"),
                       step=(float, 0.1, "Example 2: continuation step in p"),
                       methods=(str, "pgd,admm", "Example 2: comma list of methods"),
                       init=(str, "p2", "Example 2 starts: p2 (from the p = 2 eigenvectors) or continuation"),
                       n_starts=(int, 2, "Example 2, init p2: candidate starts per eigenvector"),
                       beta=(float, 5.0, "Example 2: M-ADMM penalty (thesis 5)"),
-                      edge_penalty=(str, "fixed", "Example 2: M-ADMM edge penalties, fixed (thesis) or adaptive"))
+                      edge_penalty=(str, "fixed", "Example 2: M-ADMM edge penalties, fixed (thesis) or adaptive"),
+                      relaxation=(float, 1.0, "Example 2: M-ADMM over-relaxation (thesis 1)"))
     square = grid_graph(15, diagonal="parallel")
     v, f = octahedron_sphere(3)
     sphere = mesh_graph(Meshes([v], [f]))
     p2_iters = 3000 if args.quick else 40000
     iters, level = (500, 100) if args.quick else (args.iters, args.level_iters)
     methods = tuple(args.methods.split(","))
-    admm = {**ADMM, "beta": args.beta, "edge_penalty": args.edge_penalty}
+    admm = {**ADMM, "beta": args.beta, "edge_penalty": args.edge_penalty, "relaxation": args.relaxation}
     if args.only in (0, 1):
         example1("square", square, p2_iters, (5.0,))
         example1("sphere", sphere, p2_iters, (5.0, 1.0))
@@ -216,7 +222,7 @@ def main() -> None:
                          if math.isclose(p, 1.5) else ""))
     if args.only in (0, 3):
         ladder = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7)
-        iterations_to_rmsr(square, ((1.8, ladder), (1.5, ladder), (1.2, ladder)), 500 if args.quick else 20000)
+        iterations_to_rmsr(square, ((1.8, ladder), (1.5, ladder), (1.2, ladder)), iters)
     if args.only in (0, 42):
         example2("sphere (Table 4.2)", sphere, (1, 5, 7), TABLE42, iters, level, args.step, methods, args.init,
                  args.n_starts, admm)

@@ -215,3 +215,22 @@ def test_laplacian_preconditioner_removes_the_mesh_conditioning():
     assert at15["laplacian"] < 0.9 * at15["none"]
     with pytest.raises(InputError, match="precondition"):
         p_eigenpairs(g, 1.5, 2, precondition="jacobi", **PGD)
+
+
+def test_admm_over_relaxation_converges_faster_to_the_same_eigenpair():
+    """p = 1.5 on the 11 x 11 square from psi_p of the p = 2 f2, 400 iterations: relaxation 1.6
+    leaves a 30x smaller RMSR than the thesis's plain step (1.6e-6 against 5.0e-5), at the
+    eigenvalue the plain step reaches only after thousands of iterations (0.20324217)."""
+    g = grid_graph(11, diagonal="parallel")
+    f2 = laplacian_eigenpairs(g, 2)[1][:, 1]
+    ones = torch.ones(g.n_verts, 1, dtype=torch.float64)
+    out = {a: run(ADMMScheme(g, torch.tensor([1.5]), ones / ones.norm(), psi(f2, 1.5), relaxation=a), max_iter=400,
+                  tol=0.0, progress=False).state["t"] for a in (1.0, 1.6)}
+    rmsr = {a: float(ols_eigenvalue(g, psi_inv(t, 1.5), 1.5)[1][0]) for a, t in out.items()}
+    assert rmsr[1.6] < 0.1 * rmsr[1.0]
+    lam = float(transformed_rayleigh_quotient(g, out[1.6], 1.5))
+    assert abs(lam - 0.2032421676) < 1e-8
+    with pytest.raises(InputError, match="relaxation"):
+        ADMMScheme(g, torch.tensor([1.5]), ones / ones.norm(), psi(f2, 1.5), relaxation=2.0)
+    with pytest.raises(InputError, match="relaxation"):
+        p_eigenpairs(g, 1.5, 2, relaxation=0.0)

@@ -32,6 +32,12 @@ copy ``g2_e = S_e t`` gets ``beta_e`` (prox weight ``gamma_e = beta_e / w_e^(p/2
 :data:`ADAPT_CAP` ``beta``. On the square at p = 1.8, from psi_p of the p = 2 f2, 100 of 616 edges
 are raised (56 of the 70 at f2's nodal line, and all edges raised to the cap are there), and
 RMSR is 2.3e-8 after 2000 iterations instead of cycling at 4e-6 - 3e-5.
+
+Over-relaxation (``relaxation = a``, an option, not in the thesis; Boyd et al. 2011, §3.4.3): the
+g-steps and the dual step see ``a A t + (1 - a) g`` in place of ``A t`` (``A = [I; S]``). On the
+square from psi_p of the p = 2 f2, ``a = 1.6`` reaches RMSR 1e-4 / 1e-6 in 125 / 725 iterations
+at p = 1.8 (``a = 1``: 250 / 1325), in 400 / 800 at p = 1.5 (625 / 1275), and 1e-3 in 875 at
+p = 1.2 (1400).
 """
 
 from __future__ import annotations
@@ -73,15 +79,19 @@ class ADMMScheme(Scheme):
             thesis's iteration as is.
         edge_penalty: ``"fixed"`` (``beta`` on every edge, the thesis) or ``"adaptive"`` (module
             docstring).
+        relaxation: over-relaxation factor in ``(0, 2)`` (module docstring; 1: the thesis).
     """
 
     main_key = "t"
 
     def __init__(self, graphs: Graphs, p: Tensor, basis: Tensor, t0: Tensor, beta: float = 5.0,
                  sq_alpha: float = 1.0, sq_tol: float = 1e-12, sq_max_iter: int = 100, prox: dict | None = None,
-                 restart: bool = True, edge_penalty: str = "fixed"):
+                 restart: bool = True, edge_penalty: str = "fixed", relaxation: float = 1.0):
         if edge_penalty not in EDGE_PENALTIES:
             raise InputError(f"M-ADMM edge_penalty must be one of {EDGE_PENALTIES}, got {edge_penalty!r}")
+        if not 0 < relaxation < 2:
+            raise InputError(f"M-ADMM relaxation must lie in (0, 2), got {relaxation!r}")
+        self.relaxation = relaxation
         self.graphs, self.p, self.basis = graphs, check_exponent(graphs, p), basis
         self.adaptive = edge_penalty == "adaptive"
         self.n_items = len(graphs)
@@ -137,14 +147,16 @@ class ADMMScheme(Scheme):
         sqrt_d, dbasis = self._weighted(be)
         h = (state["g1"] - state["rho1"] / b) + self._select_adjoint((be2 * state["g2"] - state["rho2"]) / b)
         t = project_out(dbasis, h / sqrt_d, self.vb, self.n_items) / sqrt_d
-        g1 = project_q_sphere(t + state["rho1"] / b, self.q, self.vb, self.n_items, state["g1"], **self.sq)
-        st = self._select(t)
+        a = self.relaxation
+        t1 = t if a == 1 else a * t + (1 - a) * state["g1"]
+        g1 = project_q_sphere(t1 + state["rho1"] / b, self.q, self.vb, self.n_items, state["g1"], **self.sq)
+        st = self._select(t) if a == 1 else a * self._select(t) + (1 - a) * state["g2"]
         s = st + state["rho2"] / be2
         m = self.i.shape[0]
         z1, z2 = edge_prox(s[:m], s[m:], be * self.inv_weight, self.pe, (state["g2"][:m], state["g2"][m:]), **self.prox)
         g2 = torch.cat([z1, z2])
         steps = state["steps"] + 1
-        new = {"t": t, "g1": g1, "g2": g2, "rho1": state["rho1"] + b * (t - g1), "rho2": state["rho2"] + be2 * (st - g2),
+        new = {"t": t, "g1": g1, "g2": g2, "rho1": state["rho1"] + b * (t1 - g1), "rho2": state["rho2"] + be2 * (st - g2),
                "beta_e": self._adapt(be, st - g2, t) if self.adaptive and int(steps) % ADAPT_EVERY == 0 else be,
                "steps": steps}
         if self.restart:

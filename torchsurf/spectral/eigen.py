@@ -81,7 +81,8 @@ def _scheme(graphs: Graphs, p: Tensor, basis: Tensor, t0: Tensor, prm: SpectralP
         return PGDScheme(graphs, p, basis, t0, alpha=prm.alpha, line_search=prm.line_search,
                          precondition=prm.precondition, renormalize=prm.renormalize)
     return ADMMScheme(graphs, p, basis, t0, beta=prm.beta, sq_alpha=prm.sq_alpha, sq_tol=prm.sq_tol,
-                      sq_max_iter=prm.sq_max_iter, restart=prm.restart, edge_penalty=prm.edge_penalty)
+                      sq_max_iter=prm.sq_max_iter, restart=prm.restart, edge_penalty=prm.edge_penalty,
+                      relaxation=prm.relaxation)
 
 
 def p_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str | None = None,

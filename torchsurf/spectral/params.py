@@ -46,6 +46,8 @@ class SpectralParams:
             ``"adaptive"`` (raised where an edge's residual stays far above its graph's median,
             which breaks the cycle at nodal vertices for p in (1.5, 2); not in the thesis, see
             :mod:`~torchsurf.spectral.admm`).
+        relaxation: M-ADMM over-relaxation factor in ``(0, 2)`` (1: the thesis; 1.6 about halves
+            the iterations on the square, see :mod:`~torchsurf.spectral.admm`).
         sq_alpha, sq_tol, sq_max_iter: Sq-GPM (q-sphere projection) step and stop rule.
         p: exponent of the segmentation eigenvectors.
         k: number of segments.
@@ -69,6 +71,7 @@ class SpectralParams:
     beta: float = 5.0
     restart: bool = True
     edge_penalty: str = "fixed"
+    relaxation: float = 1.0
     sq_alpha: float = 1.0
     sq_tol: float = 1e-12
     sq_max_iter: int = 100
@@ -84,6 +87,8 @@ class SpectralParams:
                              "edge_penalty": EDGE_PENALTIES,
                              "weights": MESH_WEIGHTS}, "spectral")
         check_positive(self, ("alpha", "beta", "sq_alpha", "sq_tol", "continuation_step"), "spectral")
+        if not 0 < self.relaxation < 2:
+            raise InputError(f"spectral parameter relaxation must lie in (0, 2), got {self.relaxation}")
         if not self.tol >= 0:
             raise InputError(f"spectral parameter tol must be >= 0, got {self.tol}")
         if not self.p > 1:
