@@ -89,6 +89,11 @@ def test_bad_input():
         p_eigenpairs(g, 1.5, 0)
     with pytest.raises(InputError, match="unknown spectral parameters"):
         p_eigenpairs(g, 1.5, 2, bogus=1)
+    for init in ("random", "p2", "continuation"):
+        with pytest.raises(InputError, match="eigenpairs need at least 17 vertices"):
+            p_eigenpairs(g, 1.5, 17, init=init)
+    with pytest.raises(InputError, match="not connected"):
+        p_eigenpairs(edge_list_graph([[0, 1], [2, 3]]), 1.5, 2, init="continuation")
 
 
 def test_admm_restart_breaks_the_sign_flip_cycle_on_a_sphere():

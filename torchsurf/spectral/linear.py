@@ -16,6 +16,7 @@ import scipy.sparse.linalg
 import torch
 from torch import Tensor
 
+from ..errors import InputError
 from ..linalg import to_scipy
 from ..structures.graphs import Graphs
 
@@ -39,7 +40,14 @@ def laplacian_eigenpairs(graphs: Graphs, k: int) -> tuple[Tensor, Tensor]:
 
     Returns:
         ``(B, k)`` eigenvalues and ``(N, k)`` packed eigenvectors, in the graphs' dtype and device.
+
+    Raises:
+        InputError: ``k < 1`` or a graph with fewer than ``k`` vertices.
     """
+    counts = graphs.num_verts_per_graph
+    if k < 1 or bool((counts < k).any()):
+        raise InputError(f"k = {k} eigenpairs need at least {max(k, 1)} vertices per graph (and k >= 1); "
+                         f"counts {counts.tolist()}")
     L = to_scipy(graphs.laplacian().cpu().to(torch.float64)).tocsc()
     ptr = graphs.vertex_ptr.tolist()
     values, vectors = [], []
