@@ -57,7 +57,8 @@ def laplacian_eigenpairs(graphs: Graphs, k: int) -> tuple[Tensor, Tensor]:
             lam, vec = scipy.linalg.eigh(A.toarray(), subset_by_index=(0, k - 1))
         else:
             shift = 1e-6 * float(A.diagonal().mean())  # below the spectrum: A + shift I is definite
-            lam, vec = scipy.sparse.linalg.eigsh(A, k=k, sigma=-shift, which="LM", v0=np.ones(hi - lo))
+            v0 = np.random.default_rng(0).standard_normal(hi - lo)  # reproducible, not an eigenvector
+            lam, vec = scipy.sparse.linalg.eigsh(A, k=k, sigma=-shift, which="LM", v0=v0)
             order = np.argsort(lam)
             lam, vec = lam[order], vec[:, order]
         values.append(lam)
