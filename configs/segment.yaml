@@ -5,7 +5,7 @@ method: admm             # M-ADMM (Algorithm 4); pgd: M-PGD (Algorithm 2)
 p: 1.2                   # small p: nearly piecewise-constant eigenfunctions on the parts
 k: 2                     # segments; the embedding is f^(2..k) unless n_eigs is set
 weights: cotan           # mesh graph weights: cotan (clamped >= 0), uniform, scale_umbrella, kernel
-init: continuation       # eigenpairs at p = 2, then p lowered in steps (random starts stall at small p)
+init: continuation       # exact eigenpairs at p = 2 (scipy), then p lowered in steps (random starts stall at small p)
 continuation_step: 0.2
 continuation_iter: 200   # iterations per intermediate p
 tol: 1.0e-6              # stop rule per eigenvector (relative change; M-ADMM also primal residual)
