@@ -105,10 +105,11 @@ def p_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str 
         S = prm.n_starts
         tic = time.perf_counter()
         _, base = laplacian_eigenpairs(graphs, min(k + S - 1, int(graphs.num_verts_per_graph.min())))
+        setup = time.perf_counter() - tic
         pv = pt[graphs.vertex_batch]
         cands = [[psi(base[:, i], pv) for i in range(j, min(j + S, base.shape[1]))] for j in range(1, k)]
         res = incremental_eigenpairs(graphs, pt, k, prm, progress, cands)
-        res.seconds[0] += time.perf_counter() - tic - float(res.seconds.sum())
+        res.seconds[0] += setup
         return res
     schedules = []
     for target in pt.tolist():

@@ -73,7 +73,7 @@ class PGDScheme(Scheme):
         if precondition not in PRECONDITIONERS:
             raise InputError(f"M-PGD precondition must be one of {PRECONDITIONERS}, got {precondition!r}")
         self.precond = None
-        wp = graphs.weights ** (self.p[graphs.edge_batch] / 2)
+        wp = None if precondition == "none" else graphs.weights ** (self.p[graphs.edge_batch] / 2)
         if precondition == "degree":
             deg = torch.zeros(graphs.n_verts, dtype=wp.dtype, device=wp.device) \
                 .index_add_(0, graphs.edges[:, 0], wp).index_add_(0, graphs.edges[:, 1], wp)
