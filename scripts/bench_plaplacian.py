@@ -9,12 +9,14 @@ f2 in a bench-sized budget on meshes this fine.
 * seconds per iteration: :data:`TIMED` iterations with the stop rule off (``tol = 0``);
 * seconds to convergence: the library's stop rule at ``tol`` (relative change, M-ADMM also the
   primal residual), at most :data:`CAPS` iterations (M-ADMM's per-edge prox costs about 0.4 s
-  per iteration per mesh); the batch stops when its last graph does; the RMSR reached is
-  printed beside, since the relative-change rule says little about the eigen-residual;
+  per iteration per mesh); the batch stops when its last graph does; ``R_p`` and the RMSR reached
+  are printed beside, since the relative-change rule says little about the eigen-residual;
 * peer: the same call once per mesh, in a Python loop.
 M-PGD runs with Armijo backtracking, renormalisation (``alpha = 1``) and the p = 2 Laplacian
-preconditioner, M-ADMM with the thesis's ``beta = 5``. The batched and the one-at-a-time
-eigenvalues agree to the printed difference. Usage:
+preconditioner. M-ADMM runs from the thesis's ``beta = 5`` with residual balancing: on meshes this
+fine the fixed ``beta = 5`` moves so little per iteration (relative change 2e-5) that the stop
+rule fires after 3 iterations at the start's RMSR. The batched and the one-at-a-time eigenvalues
+agree to the printed difference. Usage:
 ``python scripts/bench_plaplacian.py [--quick] [--threads N] [--tol T]``.
 """
 
@@ -30,10 +32,10 @@ from torchsurf.spectral import laplacian_eigenpairs, p_eigenpairs, psi
 from torchsurf.structures import Meshes, icosphere
 
 P, N_MESHES, TIMED = 1.5, 4, 20
-CAPS = {"M-PGD": 1000, "M-ADMM": 200}
+CAPS = {"M-PGD": 1000, "M-ADMM": 1000}
 METHODS = {"M-PGD": {"method": "pgd", "alpha": 1.0, "line_search": True, "renormalize": True,
                      "precondition": "laplacian"},
-           "M-ADMM": {"method": "admm", "beta": 5.0}}
+           "M-ADMM": {"method": "admm", "beta": 5.0, "residual_balancing": True}}
 
 
 def meshes(level: int) -> Meshes:
@@ -82,7 +84,7 @@ def main() -> None:
         conv = bool(batched.converged[:, 1].all())
         print(f"{name}: to convergence (tol {args.tol:g}, cap {cap}): batched {sec_b:.2f} s, one at a time "
               f"{sec_s:.2f} s (ratio {sec_s / sec_b:.2f}x); iterations {its_b} / {its_s}, all converged {conv}; "
-              f"lambda_Rp {[round(float(x), 6) for x in batched.lam_rp[:, 1]]}, max batched - single {diff:.1e}; "
+              f"lambda_Rp {[round(float(x), 7) for x in batched.lam_rp[:, 1]]}, max batched - single {diff:.1e}; "
               f"RMSR {[float(f'{x:.2e}') for x in batched.rmsr[:, 1]]}")
 
 

@@ -12,13 +12,15 @@
   continuation's f3 is another critical point, 0.15593 against the thesis's 0.152901, which
   the p = 2 f3 start reaches); ``--init continuation`` steps p down from 2 (spec §7.6); the
   thesis's sphere mesh is unknown (ours: the octahedron sphere, same vertex count), so Table
-  4.2 is a trend comparison.
+  4.2 is a trend comparison. ``--nodal_every 50`` adds the nodal-vertex descent (not in the
+  thesis, :mod:`torchsurf.spectral.nodal`) to both methods; ``--tol`` sets the stop rule (4.49),
+  whose Tol the thesis does not give (its iteration counts show that its runs stopped).
 
 Prints lambda_OLS, lambda_Rp, RMSR, pOrth (at ||f||_p = 1) and iterations beside the thesis, and
 (``--only 3``) the iterations each method needs for f2 to reach each RMSR of a ladder from one start.
 Usage: ``python scripts/reproduce_tables4.py [--quick] [--threads N] [--only 1|41|42|3] [--iters N]
 [--level_iters N] [--step DP] [--methods pgd,admm] [--init p2|continuation] [--n_starts S]
-[--beta B] [--edge_penalty fixed|adaptive] [--relaxation A]``.
+[--beta B] [--edge_penalty fixed|adaptive] [--relaxation A] [--nodal_every N] [--tol T]``.
 """
 
 from __future__ import annotations
@@ -113,19 +115,21 @@ def example1(name: str, graphs, iters: int, betas: tuple[float, ...]) -> None:
 
 
 def example2(name: str, graphs, columns: tuple[int, ...], table: dict, iters: int, level_iters: int, step: float,
-             methods: tuple[str, ...], init: str = "p2", n_starts: int = 2, admm: dict | None = None) -> dict:
+             methods: tuple[str, ...], init: str = "p2", n_starts: int = 2, admm: dict | None = None,
+             pgd: dict | None = None, tol: float = 1e-12) -> dict:
     ps = torch.tensor(sorted(table, reverse=True), dtype=torch.float64)
     K = max(columns) + 1
     out = {}
     print(f"\n== Example 2, {name}: eigenvectors f{', f'.join(str(c + 1) for c in columns)}, p in {ps.tolist()}, "
           f"init {init}" + (f" ({n_starts} starts per eigenvector)" if init == "p2" else "")
-          + f", M-ADMM beta {(admm or ADMM)['beta']:g}, edge penalty {(admm or ADMM).get('edge_penalty', 'fixed')}")
-    for label, kw in (("M-PGD", PGD), ("M-ADMM", admm or ADMM)):
+          + f", M-ADMM beta {(admm or ADMM)['beta']:g}, edge penalty {(admm or ADMM).get('edge_penalty', 'fixed')}"
+          + f", nodal descent every {(admm or ADMM).get('nodal_every', 0)} iterations (0: off)")
+    for label, kw in (("M-PGD", pgd or PGD), ("M-ADMM", admm or ADMM)):
         if kw["method"] not in methods:
             continue
         tic = time.perf_counter()
         r = p_eigenpairs(graphs.repeat(len(ps)), ps, K, init=init, continuation_iter=level_iters,
-                         continuation_step=step, n_starts=n_starts, max_iter=iters, tol=1e-12, **kw)
+                         continuation_step=step, n_starts=n_starts, max_iter=iters, tol=tol, **kw)
         out[label] = r
         print(f"-- {label}: {time.perf_counter() - tic:.1f} s (all p together)")
         off = 0 if label == "M-PGD" else 3
@@ -199,20 +203,25 @@ def main() -> None:
                       n_starts=(int, 2, "Example 2, init p2: candidate starts per eigenvector"),
                       beta=(float, 5.0, "Example 2: M-ADMM penalty (thesis 5)"),
                       edge_penalty=(str, "fixed", "Example 2: M-ADMM edge penalties, fixed (thesis) or adaptive"),
-                      relaxation=(float, 1.0, "Example 2: M-ADMM over-relaxation (thesis 1)"))
+                      relaxation=(float, 1.0, "Example 2: M-ADMM over-relaxation (thesis 1)"),
+                      tol=(float, 1e-12, "Example 2: stop rule (4.49) tolerance (the thesis does not give it)"),
+                      nodal_every=(int, 0, "Example 2: period of the nodal-vertex descent, both methods (0: off, "
+                                           "the thesis)"))
     square = grid_graph(15, diagonal="parallel")
     v, f = octahedron_sphere(3)
     sphere = mesh_graph(Meshes([v], [f]))
     p2_iters = 3000 if args.quick else 40000
     iters, level = (500, 100) if args.quick else (args.iters, args.level_iters)
     methods = tuple(args.methods.split(","))
-    admm = {**ADMM, "beta": args.beta, "edge_penalty": args.edge_penalty, "relaxation": args.relaxation}
+    admm = {**ADMM, "beta": args.beta, "edge_penalty": args.edge_penalty, "relaxation": args.relaxation,
+            "nodal_every": args.nodal_every}
+    pgd = {**PGD, "nodal_every": args.nodal_every}
     if args.only in (0, 1):
         example1("square", square, p2_iters, (5.0,))
         example1("sphere", sphere, p2_iters, (5.0, 1.0))
     if args.only in (0, 41):
         r = example2("square (Table 4.1)", square, (1, 2, 3), TABLE41, iters, level, args.step, methods, args.init,
-                     args.n_starts, admm)
+                     args.n_starts, admm, pgd, args.tol)
         if "M-ADMM" in r:
             for b, p in enumerate(sorted(TABLE41, reverse=True)):
                 lam = r["M-ADMM"].lam_rp[b, 1:].tolist()
@@ -225,7 +234,7 @@ def main() -> None:
         iterations_to_rmsr(square, ((1.8, ladder), (1.5, ladder), (1.2, ladder)), iters)
     if args.only in (0, 42):
         example2("sphere (Table 4.2)", sphere, (1, 5, 7), TABLE42, iters, level, args.step, methods, args.init,
-                 args.n_starts, admm)
+                 args.n_starts, admm, pgd, args.tol)
 
 
 if __name__ == "__main__":

@@ -239,3 +239,22 @@ def test_admm_over_relaxation_converges_faster_to_the_same_eigenpair():
         ADMMScheme(g, torch.tensor([1.5]), ones / ones.norm(), psi(f2, 1.5), relaxation=2.0)
     with pytest.raises(InputError, match="relaxation"):
         p_eigenpairs(g, 1.5, 2, relaxation=0.0)
+
+
+def test_residual_balancing_rescales_the_penalty_on_a_fine_mesh():
+    """p = 1.5, f2 of a bumped 642-vertex icosphere (kernel weights) from psi_p of the p = 2 f2,
+    stop rule at 1e-4: with the thesis's beta = 5 M-ADMM crawls and stops 4e-4 above the quotient
+    of a long M-PGD run; with residual balancing it scales its penalties down and stops within 3e-5."""
+    v, f = icosphere(3)
+    r = 1 + 0.2 * torch.sin(2 * v[:, 0]) * torch.cos(v[:, 1])
+    g = mesh_graph(Meshes([v * r[:, None]], [f]), weights="kernel")
+    ref = float(p_eigenpairs(g, 1.5, 2, init="p2", max_iter=3000, tol=1e-9, precondition="laplacian",
+                             **PGD).lam_rp[0, 1])
+    kw = {"method": "admm", "init": "p2", "max_iter": 1000, "tol": 1e-4}
+    fixed, balanced = (float(p_eigenpairs(g, 1.5, 2, residual_balancing=on, **kw).lam_rp[0, 1]) for on in (False, True))
+    assert fixed - ref > 3e-4 and abs(balanced - ref) < 3e-5
+    ones = torch.ones(g.n_verts, 1, dtype=torch.float64)
+    t0 = psi(laplacian_eigenpairs(g, 2)[1][:, 1], 1.5)
+    state = run(ADMMScheme(g, torch.tensor([1.5]), ones / ones.norm(), t0, residual_balancing=True), max_iter=60,
+                tol=0.0, progress=False).state
+    assert float(state["kappa"][0]) < 1

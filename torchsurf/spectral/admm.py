@@ -38,6 +38,22 @@ g-steps and the dual step see ``a A t + (1 - a) g`` in place of ``A t`` (``A = [
 square from psi_p of the p = 2 f2, ``a = 1.6`` reaches RMSR 1e-4 / 1e-6 in 125 / 725 iterations
 at p = 1.8 (``a = 1``: 250 / 1325), in 400 / 800 at p = 1.5 (625 / 1275), and 1e-3 in 875 at
 p = 1.2 (1400).
+
+Nodal-vertex descent (``nodal_every = n``, an option, not in the thesis): every ``n`` iterations
+:func:`~torchsurf.spectral.nodal.nodal_step` moves the vertices pinned near ``f = 0`` by the change
+of variables; a graph it improves continues with ``g1 = t / ||t||_q``, ``g2 = S t`` and its
+multipliers.
+
+Residual balancing (``residual_balancing``, an option, not in the thesis; Boyd et al. 2011,
+§3.4.1): every :data:`BALANCE_EVERY` iterations each graph's penalties (``beta`` and every
+``beta_e``) are doubled where the primal residual ``||A t - g||`` exceeds :data:`BALANCE_RATIO` times
+the dual one ``||beta A^T (g+ - g)||`` and halved in the opposite case (``rho`` is the unscaled
+multiplier, so it needs no rescaling; the t-step's ``D`` depends only on the ratios
+``beta_e / beta``). The thesis's ``beta = 5`` suits its 225-vertex square, where ``R_p`` and
+``||t||_2^2`` (at ``||t||_q = 1``) are of order 0.1 and 6; on a 10,242-vertex bench mesh they are
+0.01 and 22, the penalty dominates by about 50x more, and M-ADMM crawls (p = 1.5, from the p = 2
+f2: ``R_p`` 0.009649 after 150 iterations). Balancing settles at ``beta / 16`` within 50
+iterations and reaches 0.009449 (0.009299 after 700, below M-PGD's converged 0.009303).
 """
 
 from __future__ import annotations
@@ -48,6 +64,7 @@ from torch import Tensor
 from ..errors import InputError
 from ..loop import Scheme, State, item_median, item_norm, item_sum, relative_change
 from ..structures.graphs import Graphs
+from .nodal import nodal_step
 from .pgd import q_normalize
 from .plaplacian import check_exponent, transformed_rayleigh_quotient
 from .prox import edge_prox, project_q_sphere
@@ -56,16 +73,23 @@ from .subspace import project_out, scaled_basis
 EDGE_PENALTIES = ("fixed", "adaptive")
 #: adaptive edge penalties: check period (iterations), residual ratio to the graph's median, cap (x beta)
 ADAPT_EVERY, ADAPT_RATIO, ADAPT_CAP = 50, 10.0, 32.0
+#: residual balancing (Boyd et al. 2011, §3.4.1): period, primal / dual ratio, factor, range of the scale
+BALANCE_EVERY, BALANCE_RATIO, BALANCE_FACTOR, BALANCE_RANGE = 10, 10.0, 2.0, (1e-4, 1e4)
 
 
 class ADMMScheme(Scheme):
     """M-ADMM for the next eigenvector of every graph of a union.
 
-    State (packed): ``t``, ``g1``, ``rho1`` ``(N,)``; ``g2``, ``rho2`` ``(2M,)``; ``beta_e`` ``(M,)``.
+    State (packed): ``t``, ``g1``, ``rho1`` ``(N,)``; ``g2``, ``rho2`` ``(2M,)``; ``beta_e`` ``(M,)``;
+    ``kappa`` ``(B,)`` (penalty scale of each graph, 1 without residual balancing) and ``settled``
+    ``(B,)`` (its last balancing check kept it).
     Start (spec §4.6): ``t0`` projected and q-normalised, ``g1 = t0``, ``g2 = S t0``,
-    ``rho = 0``. Residual: ``max(||t+ - t|| / ||t||, ||A t - g|| / ||A t||)`` per graph: the
-    thesis's relative change (4.49) plus the primal residual, which rules out the false stop
-    of the first iteration (where ``t+ = t0`` exactly).
+    ``rho = 0``. Residual per graph: the larger of the thesis's relative change (4.49)
+    ``||t+ - t|| / ||t||`` and the relative primal residual ``||A t - g|| / ||A t||`` (it rules
+    out the false stop of the first iteration, where ``t+ = t0`` exactly); with residual
+    balancing, at least 1 until the graph's last balancing check left its penalties as they were
+    (a penalty too large lets the iterate move so little that the relative change is small long
+    before convergence).
 
     Args:
         graphs: B graphs; p: ``(B,)`` exponents in ``(1, 2]``.
@@ -80,18 +104,24 @@ class ADMMScheme(Scheme):
         edge_penalty: ``"fixed"`` (``beta`` on every edge, the thesis) or ``"adaptive"`` (module
             docstring).
         relaxation: over-relaxation factor in ``(0, 2)`` (module docstring; 1: the thesis).
+        nodal_every: period of the nodal-vertex descent (module docstring; 0: off, the thesis).
+        residual_balancing: scale each graph's penalties to balance its primal and dual residuals
+            (module docstring; off: the thesis).
     """
 
     main_key = "t"
 
     def __init__(self, graphs: Graphs, p: Tensor, basis: Tensor, t0: Tensor, beta: float = 5.0,
                  sq_alpha: float = 1.0, sq_tol: float = 1e-12, sq_max_iter: int = 100, prox: dict | None = None,
-                 restart: bool = True, edge_penalty: str = "fixed", relaxation: float = 1.0):
+                 restart: bool = True, edge_penalty: str = "fixed", relaxation: float = 1.0,
+                 nodal_every: int = 0, residual_balancing: bool = False):
         if edge_penalty not in EDGE_PENALTIES:
             raise InputError(f"M-ADMM edge_penalty must be one of {EDGE_PENALTIES}, got {edge_penalty!r}")
         if not 0 < relaxation < 2:
             raise InputError(f"M-ADMM relaxation must lie in (0, 2), got {relaxation!r}")
-        self.relaxation = relaxation
+        if isinstance(nodal_every, bool) or not isinstance(nodal_every, int) or nodal_every < 0:
+            raise InputError(f"M-ADMM nodal_every must be an int >= 0, got {nodal_every!r}")
+        self.relaxation, self.nodal_every, self.balancing = relaxation, nodal_every, bool(residual_balancing)
         self.graphs, self.p, self.basis = graphs, check_exponent(graphs, p), basis
         self.adaptive = edge_penalty == "adaptive"
         self.n_items = len(graphs)
@@ -120,7 +150,8 @@ class ADMMScheme(Scheme):
 
     def item_index(self):
         return {"t": self.vb, "g1": self.vb, "rho1": self.vb, "g2": self.eb2, "rho2": self.eb2, "beta_e": self.eb,
-                "steps": None}
+                "kappa": torch.arange(self.n_items, device=self.vb.device),
+                "settled": torch.arange(self.n_items, device=self.vb.device), "steps": None}
 
     def _select(self, t: Tensor) -> Tensor:
         """``S t`` ``(2M,)``."""
@@ -132,20 +163,35 @@ class ADMMScheme(Scheme):
         return torch.zeros(self.graphs.n_verts, dtype=x.dtype, device=x.device) \
             .index_add_(0, self.i, x[:m]).index_add_(0, self.j, x[m:])
 
-    def _start(self, t: Tensor, beta_e: Tensor) -> State:
+    def _start(self, t: Tensor, beta_e: Tensor, kappa: Tensor) -> State:
         """ADMM state started at ``t`` (spec §4.6): ``g1 = t / ||t||_q``, ``g2 = S t``, ``rho = 0``."""
         g2 = self._select(t)
         return {"t": t.clone(), "g1": q_normalize(self.graphs, t, self.q), "g2": g2, "rho1": torch.zeros_like(t),
-                "rho2": torch.zeros_like(g2), "beta_e": beta_e}
+                "rho2": torch.zeros_like(g2), "beta_e": beta_e, "kappa": kappa,
+                "settled": torch.full_like(kappa, not self.balancing, dtype=torch.bool)}
 
     def init(self) -> State:
-        return {**self._start(self.t0, self.beta0), "steps": torch.zeros((), dtype=torch.long, device=self.t0.device)}
+        kappa = torch.ones(self.n_items, dtype=self.t0.dtype, device=self.t0.device)
+        return {**self._start(self.t0, self.beta0, kappa), "steps": torch.zeros((), dtype=torch.long,
+                                                                               device=self.t0.device)}
+
+    def _balance(self, kappa: Tensor, gap1: Tensor, gap2: Tensor, dual: Tensor) -> Tensor:
+        """Residual balancing: ``kappa`` ``(B,)`` times :data:`BALANCE_FACTOR` on the graphs whose
+        primal residual ``||(gap1, gap2)||`` exceeds :data:`BALANCE_RATIO` times the dual one
+        ``||dual||`` (``beta A^T (g+ - g)``), divided by it where the dual one is that much larger."""
+        primal = torch.sqrt(item_norm(gap1, self.vb, self.n_items) ** 2 + item_norm(gap2, self.eb2, self.n_items) ** 2)
+        dual = item_norm(dual, self.vb, self.n_items)
+        lo, hi = BALANCE_RANGE
+        up = (primal > BALANCE_RATIO * dual) & (kappa * BALANCE_FACTOR <= hi)
+        down = (dual > BALANCE_RATIO * primal) & (kappa / BALANCE_FACTOR >= lo)
+        return torch.where(up, kappa * BALANCE_FACTOR, torch.where(down, kappa / BALANCE_FACTOR, kappa))
 
     def step(self, state: State, active: Tensor) -> State:
-        b, be = self.beta, state["beta_e"]
+        kappa = state["kappa"]
+        b, be = self.beta * kappa[self.vb], state["beta_e"] * kappa[self.eb]  # (N,), (M,)
         be2 = torch.cat([be, be])
-        sqrt_d, dbasis = self._weighted(be)
-        h = (state["g1"] - state["rho1"] / b) + self._select_adjoint((be2 * state["g2"] - state["rho2"]) / b)
+        sqrt_d, dbasis = self._weighted(state["beta_e"])
+        h = (state["g1"] - state["rho1"] / b) + self._select_adjoint(be2 * state["g2"] - state["rho2"]) / b
         t = project_out(dbasis, h / sqrt_d, self.vb, self.n_items) / sqrt_d
         a = self.relaxation
         t1 = t if a == 1 else a * t + (1 - a) * state["g1"]
@@ -156,16 +202,26 @@ class ADMMScheme(Scheme):
         z1, z2 = edge_prox(s[:m], s[m:], be * self.inv_weight, self.pe, (state["g2"][:m], state["g2"][m:]), **self.prox)
         g2 = torch.cat([z1, z2])
         steps = state["steps"] + 1
+        adapt = self.adaptive and int(steps) % ADAPT_EVERY == 0
+        settled = state["settled"]
+        if self.balancing and int(steps) % BALANCE_EVERY == 0:
+            balanced = self._balance(kappa, t1 - g1, st - g2, self._dual_residual({"g1": g1, "g2": g2}, state))
+            kappa, settled = balanced, balanced == kappa
         new = {"t": t, "g1": g1, "g2": g2, "rho1": state["rho1"] + b * (t1 - g1), "rho2": state["rho2"] + be2 * (st - g2),
-               "beta_e": self._adapt(be, st - g2, t) if self.adaptive and int(steps) % ADAPT_EVERY == 0 else be,
-               "steps": steps}
+               "beta_e": self._adapt(state["beta_e"], st - g2, t) if adapt else state["beta_e"],
+               "kappa": kappa, "settled": settled, "steps": steps}
         if self.restart:
             flip = item_sum(g1 * state["g1"], self.vb, self.n_items) < 0
             if bool(flip.any()):
-                fresh = {**self._start(t, new["beta_e"]), "steps": steps}
+                fresh = {**self._start(t, new["beta_e"], new["kappa"]), "steps": steps}
                 index = self.item_index()
                 new = {key: val if index[key] is None else torch.where(flip[index[key]], fresh[key], val)
                        for key, val in new.items()}
+        if self.nodal_every and int(steps) % self.nodal_every == 0:
+            t, moved = nodal_step(self.graphs, new["t"], self.p, self.basis)
+            if bool(moved.any()):
+                new = {**new, "t": t, "g1": torch.where(moved[self.vb], q_normalize(self.graphs, t, self.q), new["g1"]),
+                       "g2": torch.where(moved[self.eb2], self._select(t), new["g2"])}
         return new
 
     def _adapt(self, beta_e: Tensor, gap: Tensor, t: Tensor) -> Tensor:
@@ -179,13 +235,22 @@ class ADMMScheme(Scheme):
             & (res > 1e-10 * peak[self.eb]) & (beta_e < ADAPT_CAP * self.beta)
         return torch.where(grow, 2 * beta_e, beta_e)
 
+    def _dual_residual(self, new: State, old: State) -> Tensor:
+        """``(N,)`` ``A^T diag(penalties) (g+ - g)``, the dual residual of the iteration from
+        ``old`` to ``new`` (at ``old``'s penalties)."""
+        kappa = old["kappa"]
+        be = old["beta_e"] * kappa[self.eb]
+        return self.beta * kappa[self.vb] * (new["g1"] - old["g1"]) \
+            + self._select_adjoint(torch.cat([be, be]) * (new["g2"] - old["g2"]))
+
     def residuals(self, state: State, prev: State) -> Tensor:
         change = relative_change(state["t"], prev["t"], self.vb, self.n_items)
         st = self._select(state["t"])
         primal = torch.sqrt(item_norm(state["t"] - state["g1"], self.vb, self.n_items) ** 2
                             + item_norm(st - state["g2"], self.eb2, self.n_items) ** 2)
         scale = torch.sqrt(item_norm(state["t"], self.vb, self.n_items) ** 2 + item_norm(st, self.eb2, self.n_items) ** 2)
-        return torch.maximum(change, primal / scale)
+        res = torch.maximum(change, primal / scale)
+        return res if not self.balancing else torch.where(state["settled"], res, res.clamp_min(1.0))
 
     def energies(self, state: State) -> Tensor:
         return transformed_rayleigh_quotient(self.graphs, state["t"], self.p)

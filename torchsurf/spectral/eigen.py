@@ -79,10 +79,11 @@ def random_start(graphs: Graphs, seed: int) -> Tensor:
 def _scheme(graphs: Graphs, p: Tensor, basis: Tensor, t0: Tensor, prm: SpectralParams):
     if prm.method == "pgd":
         return PGDScheme(graphs, p, basis, t0, alpha=prm.alpha, line_search=prm.line_search,
-                         precondition=prm.precondition, renormalize=prm.renormalize)
+                         precondition=prm.precondition, renormalize=prm.renormalize, nodal_every=prm.nodal_every)
     return ADMMScheme(graphs, p, basis, t0, beta=prm.beta, sq_alpha=prm.sq_alpha, sq_tol=prm.sq_tol,
                       sq_max_iter=prm.sq_max_iter, restart=prm.restart, edge_penalty=prm.edge_penalty,
-                      relaxation=prm.relaxation)
+                      relaxation=prm.relaxation, nodal_every=prm.nodal_every,
+                      residual_balancing=prm.residual_balancing)
 
 
 def p_eigenpairs(graphs: Graphs, p, k: int, params: SpectralParams | dict | str | None = None,

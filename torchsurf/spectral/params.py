@@ -24,7 +24,8 @@ class SpectralParams:
     Attributes:
         method: ``"admm"`` (M-ADMM, Algorithm 4) or ``"pgd"`` (M-PGD, Algorithm 2).
         tol, max_iter: stop rule per eigenvector (relative change (4.49); M-ADMM also the
-            primal residual). Thesis caps: 1e4 (M-ADMM), 5e5 (M-PGD); Tol not given.
+            primal residual, and with residual balancing only once the penalty has settled).
+            Thesis caps: 1e4 (M-ADMM), 5e5 (M-PGD); Tol not given.
         seed: seed of the Gaussian starts (eigenvector ``j`` uses ``seed + j``).
         init: ``"random"`` (Gaussian starts, the thesis) or ``"continuation"`` (from ``p = 2``
             down to ``p`` in steps of ``continuation_step``, intermediate levels capped at
@@ -48,6 +49,12 @@ class SpectralParams:
             :mod:`~torchsurf.spectral.admm`).
         relaxation: M-ADMM over-relaxation factor in ``(0, 2)`` (1: the thesis; 1.6 about halves
             the iterations on the square, see :mod:`~torchsurf.spectral.admm`).
+        nodal_every: both schemes, every ``nodal_every`` iterations a coordinate step on ``R_p``
+            at the vertices that ``t = psi_p(f)`` pins near ``f = 0`` (0: off, the thesis; see
+            :mod:`~torchsurf.spectral.nodal`).
+        residual_balancing: M-ADMM scales each graph's penalties to keep its primal and dual
+            residuals within 10x (off: the thesis's fixed ``beta``; on meshes much finer than the
+            thesis's 225-vertex square ``beta = 5`` is far too large, see :mod:`~torchsurf.spectral.admm`).
         sq_alpha, sq_tol, sq_max_iter: Sq-GPM (q-sphere projection) step and stop rule.
         p: exponent of the segmentation eigenvectors.
         k: number of segments.
@@ -72,6 +79,8 @@ class SpectralParams:
     restart: bool = True
     edge_penalty: str = "fixed"
     relaxation: float = 1.0
+    nodal_every: int = 0
+    residual_balancing: bool = False
     sq_alpha: float = 1.0
     sq_tol: float = 1e-12
     sq_max_iter: int = 100
@@ -91,6 +100,8 @@ class SpectralParams:
             raise InputError(f"spectral parameter relaxation must lie in (0, 2), got {self.relaxation}")
         if not self.tol >= 0:
             raise InputError(f"spectral parameter tol must be >= 0, got {self.tol}")
+        if self.nodal_every < 0:
+            raise InputError(f"spectral parameter nodal_every must be >= 0, got {self.nodal_every}")
         if not self.p > 1:
             raise InputError(f"spectral parameter p must be > 1, got {self.p}")
         for name in ("max_iter", "continuation_iter", "n_starts", "sq_max_iter", "k", "kmeans_restarts", "kmeans_iter"):

@@ -18,6 +18,7 @@ from ..errors import InputError
 from ..linalg import add_diagonal, factorize
 from ..loop import Scheme, State, item_sum
 from ..structures.graphs import Graphs
+from .nodal import nodal_step
 from .plaplacian import (
     check_exponent,
     transformed_rayleigh_gradient,
@@ -55,13 +56,16 @@ class PGDScheme(Scheme):
             bench mesh at p = 1.5, from the p = 2 f2, ``R_p`` is 0.0093015 after 300 steps,
             against 0.0094 for the plain step after 1000). The direction is ``P M^{-1} P grad``.
         renormalize: rescale ``t`` to ``||t||_q = 1`` after each step (``R~`` is scale invariant).
+        nodal_every: every ``nodal_every`` steps, :func:`~torchsurf.spectral.nodal.nodal_step`
+            (0: off, the thesis).
     """
 
     main_key = "t"
 
     def __init__(self, graphs: Graphs, p: Tensor, basis: Tensor, t0: Tensor, alpha: float = 0.05,
                  line_search: bool = False, precondition: str = "none", renormalize: bool = False,
-                 armijo_c1: float = 1e-4, shrink: float = 0.5, max_backtracks: int = 30, eps: float = 1e-12):
+                 armijo_c1: float = 1e-4, shrink: float = 0.5, max_backtracks: int = 30, eps: float = 1e-12,
+                 nodal_every: int = 0):
         self.graphs, self.p, self.basis = graphs, check_exponent(graphs, p), basis
         self.n_items = len(graphs)
         self.vb = graphs.vertex_batch
@@ -69,6 +73,9 @@ class PGDScheme(Scheme):
         self.t0 = q_normalize(graphs, project_out(basis, t0, self.vb, self.n_items), self.q)
         self.alpha, self.line_search, self.renormalize = alpha, line_search, renormalize
         self.c1, self.shrink, self.max_backtracks = armijo_c1, shrink, max_backtracks
+        if isinstance(nodal_every, bool) or not isinstance(nodal_every, int) or nodal_every < 0:
+            raise InputError(f"M-PGD nodal_every must be an int >= 0, got {nodal_every!r}")
+        self.nodal_every = nodal_every
         self.eps = eps if bool((self.p > 2).any()) else 0.0
         if precondition not in PRECONDITIONERS:
             raise InputError(f"M-PGD precondition must be one of {PRECONDITIONERS}, got {precondition!r}")
@@ -85,11 +92,12 @@ class PGDScheme(Scheme):
             self.precond = factorize(add_diagonal(L, 1e-6 * float(L.values().abs().max()))).solve
 
     def item_index(self):
-        return {"t": self.vb}
+        return {"t": self.vb, "steps": None}
 
     def init(self) -> State:
         return {"t": self.t0.clone(), "step": torch.full((self.n_items,), self.alpha, dtype=self.t0.dtype,
-                                                        device=self.t0.device)}
+                                                        device=self.t0.device),
+                "steps": torch.zeros((), dtype=torch.long, device=self.t0.device)}
 
     def _direction(self, t: Tensor) -> tuple[Tensor, Tensor]:
         """Projected gradient ``Pg`` and descent direction ``d`` (``<Pg, d> >= 0``), ``(N,)`` each."""
@@ -118,9 +126,12 @@ class PGDScheme(Scheme):
                     break
                 step = torch.where(todo, step * self.shrink, step)
             new = t - step[self.vb] * d
+        steps = state["steps"] + 1
+        if self.nodal_every and int(steps) % self.nodal_every == 0:
+            new = nodal_step(self.graphs, new, self.p, self.basis)[0]
         if self.renormalize:
             new = q_normalize(self.graphs, new, self.q)
-        return {"t": new, "step": step}
+        return {"t": new, "step": step, "steps": steps}
 
     def energies(self, state: State) -> Tensor:
         return transformed_rayleigh_quotient(self.graphs, state["t"], self.p)
