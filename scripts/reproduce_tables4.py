@@ -158,6 +158,9 @@ def iterations_to_rmsr(graphs, cases, cap: int) -> None:
         schemes = {"M-PGD, fixed alpha 0.05 (thesis)": PGDScheme(graphs, p_t([p]), basis, t0, alpha=0.05),
                    "M-PGD, Armijo + renormalise": PGDScheme(graphs, p_t([p]), basis, t0, alpha=1.0, line_search=True,
                                                             renormalize=True),
+                   "M-PGD, Armijo + renormalise + degree preconditioner": PGDScheme(
+                       graphs, p_t([p]), basis, t0, alpha=1.0, line_search=True, renormalize=True,
+                       precondition="degree"),
                    "M-PGD, Armijo + renormalise + Laplacian preconditioner": PGDScheme(
                        graphs, p_t([p]), basis, t0, alpha=1.0, line_search=True, renormalize=True,
                        precondition="laplacian"),
@@ -165,7 +168,10 @@ def iterations_to_rmsr(graphs, cases, cap: int) -> None:
                    "M-ADMM, beta 5, adaptive edge penalties": ADMMScheme(graphs, p_t([p]), basis, t0, beta=5.0,
                                                                          edge_penalty="adaptive"),
                    "M-ADMM, beta 5, adaptive, relaxation 1.6": ADMMScheme(graphs, p_t([p]), basis, t0, beta=5.0,
-                                                                          edge_penalty="adaptive", relaxation=1.6)}
+                                                                          edge_penalty="adaptive", relaxation=1.6),
+                   "M-ADMM, beta 5, adaptive, residual balancing, relaxation 1.6": ADMMScheme(
+                       graphs, p_t([p]), basis, t0, beta=5.0, edge_penalty="adaptive", residual_balancing=True,
+                       relaxation=1.6)}
         print(f"p={p:<4} RMSR <= " + " ".join(f"{x:>7.0e}" for x in targets))
         for label, scheme in schemes.items():
             stop = RMSRStop(graphs, p, targets)
