@@ -64,7 +64,7 @@ from torch import Tensor
 from ..errors import InputError
 from ..loop import Scheme, State, item_median, item_norm, item_sum, relative_change
 from ..structures.graphs import Graphs
-from .nodal import nodal_step
+from .nodal import check_period, nodal_step
 from .pgd import q_normalize
 from .plaplacian import check_exponent, transformed_rayleigh_quotient
 from .prox import edge_prox, project_q_sphere
@@ -119,9 +119,8 @@ class ADMMScheme(Scheme):
             raise InputError(f"M-ADMM edge_penalty must be one of {EDGE_PENALTIES}, got {edge_penalty!r}")
         if not 0 < relaxation < 2:
             raise InputError(f"M-ADMM relaxation must lie in (0, 2), got {relaxation!r}")
-        if isinstance(nodal_every, bool) or not isinstance(nodal_every, int) or nodal_every < 0:
-            raise InputError(f"M-ADMM nodal_every must be an int >= 0, got {nodal_every!r}")
-        self.relaxation, self.nodal_every, self.balancing = relaxation, nodal_every, bool(residual_balancing)
+        self.relaxation, self.balancing = relaxation, bool(residual_balancing)
+        self.nodal_every = check_period(nodal_every, "M-ADMM")
         self.graphs, self.p, self.basis = graphs, check_exponent(graphs, p), basis
         self.adaptive = edge_penalty == "adaptive"
         self.n_items = len(graphs)

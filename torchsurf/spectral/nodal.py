@@ -28,6 +28,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from ..errors import InputError
 from ..loop import item_sum
 from ..structures.graphs import Graphs
 from .plaplacian import p_rayleigh_quotient, psi, psi_inv, transformed_rayleigh_quotient
@@ -37,6 +38,13 @@ from .subspace import project_out
 BISECTION_STEPS = 60
 #: a near-zero vertex is pinned only if its eigen-residual exceeds this multiple of its graph's RMS residual
 OUTLIER = 3.0
+
+
+def check_period(nodal_every, scheme: str) -> int:
+    """``nodal_every`` (an int >= 0; 0: no step) of ``scheme``, else :class:`InputError`."""
+    if isinstance(nodal_every, bool) or not isinstance(nodal_every, int) or nodal_every < 0:
+        raise InputError(f"{scheme} nodal_every must be an int >= 0, got {nodal_every!r}")
+    return nodal_every
 
 
 def nodal_descent(graphs: Graphs, f: Tensor, p: Tensor, ratio: float = 0.1) -> Tensor:

@@ -18,7 +18,7 @@ from ..errors import InputError
 from ..linalg import add_diagonal, factorize
 from ..loop import Scheme, State, item_sum
 from ..structures.graphs import Graphs
-from .nodal import nodal_step
+from .nodal import check_period, nodal_step
 from .plaplacian import (
     check_exponent,
     transformed_rayleigh_gradient,
@@ -73,9 +73,7 @@ class PGDScheme(Scheme):
         self.t0 = q_normalize(graphs, project_out(basis, t0, self.vb, self.n_items), self.q)
         self.alpha, self.line_search, self.renormalize = alpha, line_search, renormalize
         self.c1, self.shrink, self.max_backtracks = armijo_c1, shrink, max_backtracks
-        if isinstance(nodal_every, bool) or not isinstance(nodal_every, int) or nodal_every < 0:
-            raise InputError(f"M-PGD nodal_every must be an int >= 0, got {nodal_every!r}")
-        self.nodal_every = nodal_every
+        self.nodal_every = check_period(nodal_every, "M-PGD")
         self.eps = eps if bool((self.p > 2).any()) else 0.0
         if precondition not in PRECONDITIONERS:
             raise InputError(f"M-PGD precondition must be one of {PRECONDITIONERS}, got {precondition!r}")
