@@ -204,7 +204,8 @@ class ADMMScheme(Scheme):
         adapt = self.adaptive and int(steps) % ADAPT_EVERY == 0
         settled = state["settled"]
         if self.balancing and int(steps) % BALANCE_EVERY == 0:
-            balanced = self._balance(kappa, t1 - g1, st - g2, self._dual_residual({"g1": g1, "g2": g2}, state))
+            dual = b * (g1 - state["g1"]) + self._select_adjoint(be2 * (g2 - state["g2"]))  # A^T diag(beta) (g+ - g)
+            balanced = self._balance(kappa, t1 - g1, st - g2, dual)
             kappa, settled = balanced, balanced == kappa
         new = {"t": t, "g1": g1, "g2": g2, "rho1": state["rho1"] + b * (t1 - g1), "rho2": state["rho2"] + be2 * (st - g2),
                "beta_e": self._adapt(state["beta_e"], st - g2, t) if adapt else state["beta_e"],
@@ -233,14 +234,6 @@ class ADMMScheme(Scheme):
         grow = (res > ADAPT_RATIO * item_median(res, self.eb, self.n_items)[self.eb]) \
             & (res > 1e-10 * peak[self.eb]) & (beta_e < ADAPT_CAP * self.beta)
         return torch.where(grow, 2 * beta_e, beta_e)
-
-    def _dual_residual(self, new: State, old: State) -> Tensor:
-        """``(N,)`` ``A^T diag(penalties) (g+ - g)``, the dual residual of the iteration from
-        ``old`` to ``new`` (at ``old``'s penalties)."""
-        kappa = old["kappa"]
-        be = old["beta_e"] * kappa[self.eb]
-        return self.beta * kappa[self.vb] * (new["g1"] - old["g1"]) \
-            + self._select_adjoint(torch.cat([be, be]) * (new["g2"] - old["g2"]))
 
     def residuals(self, state: State, prev: State) -> Tensor:
         change = relative_change(state["t"], prev["t"], self.vb, self.n_items)

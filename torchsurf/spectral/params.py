@@ -11,6 +11,7 @@ from ..config import check_choices, check_positive, parameter_source, typed_fiel
 from ..errors import InputError
 from ..ops.graphs import MESH_WEIGHTS
 from .admm import EDGE_PENALTIES
+from .nodal import check_period
 from .pgd import PRECONDITIONERS
 
 METHODS = ("admm", "pgd")
@@ -100,8 +101,7 @@ class SpectralParams:
             raise InputError(f"spectral parameter relaxation must lie in (0, 2), got {self.relaxation}")
         if not self.tol >= 0:
             raise InputError(f"spectral parameter tol must be >= 0, got {self.tol}")
-        if self.nodal_every < 0:
-            raise InputError(f"spectral parameter nodal_every must be >= 0, got {self.nodal_every}")
+        check_period(self.nodal_every, "spectral parameter")
         if not self.p > 1:
             raise InputError(f"spectral parameter p must be > 1, got {self.p}")
         for name in ("max_iter", "continuation_iter", "n_starts", "sq_max_iter", "k", "kmeans_restarts", "kmeans_iter"):
