@@ -20,7 +20,8 @@ Prints lambda_OLS, lambda_Rp, RMSR, pOrth (at ||f||_p = 1) and iterations beside
 (``--only 3``) the iterations each method needs for f2 to reach each RMSR of a ladder from one start.
 Usage: ``python scripts/reproduce_tables4.py [--quick] [--threads N] [--only 1|41|42|3] [--iters N]
 [--level_iters N] [--step DP] [--methods pgd,admm] [--init p2|continuation] [--n_starts S]
-[--beta B] [--edge_penalty fixed|adaptive] [--relaxation A] [--nodal_every N] [--tol T]``.
+[--beta B] [--edge_penalty fixed|adaptive] [--relaxation A] [--nodal_every N] [--tol T]
+[--residual_balancing 0|1]``.
 """
 
 from __future__ import annotations
@@ -123,6 +124,8 @@ def example2(name: str, graphs, columns: tuple[int, ...], table: dict, iters: in
     print(f"\n== Example 2, {name}: eigenvectors f{', f'.join(str(c + 1) for c in columns)}, p in {ps.tolist()}, "
           f"init {init}" + (f" ({n_starts} starts per eigenvector)" if init == "p2" else "")
           + f", M-ADMM beta {(admm or ADMM)['beta']:g}, edge penalty {(admm or ADMM).get('edge_penalty', 'fixed')}"
+          + f", relaxation {(admm or ADMM).get('relaxation', 1.0):g}"
+          + f", residual balancing {'on' if (admm or ADMM).get('residual_balancing') else 'off'}"
           + f", nodal descent every {(admm or ADMM).get('nodal_every', 0)} iterations (0: off)")
     for label, kw in (("M-PGD", pgd or PGD), ("M-ADMM", admm or ADMM)):
         if kw["method"] not in methods:
@@ -212,7 +215,8 @@ def main() -> None:
                       relaxation=(float, 1.0, "Example 2: M-ADMM over-relaxation (thesis 1)"),
                       tol=(float, 1e-12, "Example 2: stop rule (4.49) tolerance (the thesis does not give it)"),
                       nodal_every=(int, 0, "Example 2: period of the nodal-vertex descent, both methods (0: off, "
-                                           "the thesis)"))
+                                           "the thesis)"),
+                      residual_balancing=(int, 0, "Example 2: M-ADMM residual balancing (1: on; 0: off, the thesis)"))
     square = grid_graph(15, diagonal="parallel")
     v, f = octahedron_sphere(3)
     sphere = mesh_graph(Meshes([v], [f]))
@@ -220,7 +224,7 @@ def main() -> None:
     iters, level = (500, 100) if args.quick else (args.iters, args.level_iters)
     methods = tuple(args.methods.split(","))
     admm = {**ADMM, "beta": args.beta, "edge_penalty": args.edge_penalty, "relaxation": args.relaxation,
-            "nodal_every": args.nodal_every}
+            "nodal_every": args.nodal_every, "residual_balancing": bool(args.residual_balancing)}
     pgd = {**PGD, "nodal_every": args.nodal_every}
     if args.only in (0, 1):
         example1("square", square, p2_iters, (5.0,))

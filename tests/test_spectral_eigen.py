@@ -258,3 +258,27 @@ def test_residual_balancing_rescales_the_penalty_on_a_fine_mesh():
     state = run(ADMMScheme(g, torch.tensor([1.5]), ones / ones.norm(), t0, residual_balancing=True), max_iter=60,
                 tol=0.0, progress=False).state
     assert float(state["kappa"][0]) < 1
+
+
+@pytest.mark.parametrize("safeguard", [True, False])
+def test_residual_balancing_stops_halving_a_penalty_that_turns_unstable(safeguard, monkeypatch):
+    """The 258-vertex octahedron sphere, p = 1.5, f2 from psi_p of the p = 2 f2, relaxation 1.6:
+    balancing halves beta three times on the start's transient, and at beta / 8 the non-convex
+    splitting is unstable. The safeguard sees the augmented Lagrangian rise, doubles the penalty back
+    and floors it, and the quotient after 200 iterations is that of the thesis's fixed beta = 5 to
+    1e-3; without it (an infinite threshold) the iterate leaves the eigenvector (R_p about 3)."""
+    if not safeguard:
+        monkeypatch.setattr("torchsurf.spectral.admm.BALANCE_UNSTABLE", float("inf"))
+    v, f = octahedron_sphere(3)
+    g = mesh_graph(Meshes([v], [f]))
+    ones = torch.ones(g.n_verts, 1, dtype=torch.float64)
+    t0 = psi(laplacian_eigenpairs(g, 2)[1][:, 1], 1.5)
+    kw = {"edge_penalty": "adaptive", "relaxation": 1.6}
+    states = [run(ADMMScheme(g, torch.tensor([1.5]), ones / ones.norm(), t0, residual_balancing=on, **kw),
+                  max_iter=200, tol=0.0, progress=False).state for on in (False, True)]
+    fixed, balanced = (float(transformed_rayleigh_quotient(g, s["t"], torch.tensor([1.5]))[0]) for s in states)
+    floor, kappa = float(states[1]["floor"][0]), float(states[1]["kappa"][0])
+    if safeguard:
+        assert abs(balanced - fixed) < 1e-3 and kappa >= floor >= 0.25
+    else:
+        assert balanced > 2 * fixed and floor < 1e-3

@@ -54,6 +54,14 @@ multiplier, so it needs no rescaling; the t-step's ``D`` depends only on the rat
 0.01 and 22, the penalty dominates by about 50x more, and M-ADMM crawls (p = 1.5, from the p = 2
 f2: ``R_p`` 0.009649 after 150 iterations). Balancing settles at ``beta / 16`` within 50
 iterations and reaches 0.009449 (0.009299 after 700, below M-PGD's converged 0.009303).
+The splitting is non-convex, and a penalty too small makes it unstable even inside the balanced
+band: on the 258-vertex octahedron sphere with relaxation 1.6, the start's transient halves
+``beta`` two or three times, after which ``g`` leaves ``A t`` (at p = 1.5, ``R_p`` 3.1 after 200
+iterations instead of 0.2995). The augmented Lagrangian ``L_beta`` shows it: a stable run lowers it
+up to fluctuations of about 6e-4 relative per check, an unstable one raises it by 7e-3 to 4e-2 per
+check from the start of the drift. A graph whose ``L_beta`` rose by more than
+:data:`BALANCE_UNSTABLE` relative since its last check doubles its penalties and keeps that scale
+as its floor (it is never halved below it again); the sphere then settles at ``beta / 2``.
 """
 
 from __future__ import annotations
@@ -66,7 +74,7 @@ from ..loop import Scheme, State, item_median, item_norm, item_sum, relative_cha
 from ..structures.graphs import Graphs
 from .nodal import check_period, nodal_step
 from .pgd import q_normalize
-from .plaplacian import check_exponent, transformed_rayleigh_quotient
+from .plaplacian import check_exponent, psi_inv, transformed_rayleigh_quotient
 from .prox import edge_prox, project_q_sphere
 from .subspace import project_out, scaled_basis
 
@@ -75,14 +83,18 @@ EDGE_PENALTIES = ("fixed", "adaptive")
 ADAPT_EVERY, ADAPT_RATIO, ADAPT_CAP = 50, 10.0, 32.0
 #: residual balancing (Boyd et al. 2011, §3.4.1): period, primal / dual ratio, factor, range of the scale
 BALANCE_EVERY, BALANCE_RATIO, BALANCE_FACTOR, BALANCE_RANGE = 10, 10.0, 2.0, (1e-4, 1e4)
+#: relative rise of the augmented Lagrangian between two checks that marks a penalty too small
+BALANCE_UNSTABLE = 5e-3
+BALANCE_KEYS = ("kappa", "settled", "floor", "lagrangian")
 
 
 class ADMMScheme(Scheme):
     """M-ADMM for the next eigenvector of every graph of a union.
 
     State (packed): ``t``, ``g1``, ``rho1`` ``(N,)``; ``g2``, ``rho2`` ``(2M,)``; ``beta_e`` ``(M,)``;
-    ``kappa`` ``(B,)`` (penalty scale of each graph, 1 without residual balancing) and ``settled``
-    ``(B,)`` (its last balancing check kept it).
+    ``kappa`` ``(B,)`` (penalty scale of each graph, 1 without residual balancing), ``settled``
+    ``(B,)`` (its last balancing check kept it), ``floor`` ``(B,)`` (the scale it may not be
+    halved below) and ``lagrangian`` ``(B,)`` (its ``L_beta`` at its last check).
     Start (spec §4.6): ``t0`` projected and q-normalised, ``g1 = t0``, ``g2 = S t0``,
     ``rho = 0``. Residual per graph: the larger of the thesis's relative change (4.49)
     ``||t+ - t|| / ||t||`` and the relative primal residual ``||A t - g|| / ||A t||`` (it rules
@@ -149,8 +161,7 @@ class ADMMScheme(Scheme):
 
     def item_index(self):
         return {"t": self.vb, "g1": self.vb, "rho1": self.vb, "g2": self.eb2, "rho2": self.eb2, "beta_e": self.eb,
-                "kappa": torch.arange(self.n_items, device=self.vb.device),
-                "settled": torch.arange(self.n_items, device=self.vb.device), "steps": None}
+                **{key: torch.arange(self.n_items, device=self.vb.device) for key in BALANCE_KEYS}, "steps": None}
 
     def _select(self, t: Tensor) -> Tensor:
         """``S t`` ``(2M,)``."""
@@ -162,28 +173,44 @@ class ADMMScheme(Scheme):
         return torch.zeros(self.graphs.n_verts, dtype=x.dtype, device=x.device) \
             .index_add_(0, self.i, x[:m]).index_add_(0, self.j, x[m:])
 
-    def _start(self, t: Tensor, beta_e: Tensor, kappa: Tensor) -> State:
-        """ADMM state started at ``t`` (spec §4.6): ``g1 = t / ||t||_q``, ``g2 = S t``, ``rho = 0``."""
+    def _start(self, t: Tensor, beta_e: Tensor, balance: State) -> State:
+        """ADMM state started at ``t`` (spec §4.6): ``g1 = t / ||t||_q``, ``g2 = S t``, ``rho = 0``;
+        ``balance``: the balancing keys to carry over."""
         g2 = self._select(t)
         return {"t": t.clone(), "g1": q_normalize(self.graphs, t, self.q), "g2": g2, "rho1": torch.zeros_like(t),
-                "rho2": torch.zeros_like(g2), "beta_e": beta_e, "kappa": kappa,
-                "settled": torch.full_like(kappa, not self.balancing, dtype=torch.bool)}
+                "rho2": torch.zeros_like(g2), "beta_e": beta_e, **balance}
 
     def init(self) -> State:
         kappa = torch.ones(self.n_items, dtype=self.t0.dtype, device=self.t0.device)
-        return {**self._start(self.t0, self.beta0, kappa), "steps": torch.zeros((), dtype=torch.long,
-                                                                               device=self.t0.device)}
+        balance = {"kappa": kappa, "settled": torch.full_like(kappa, not self.balancing, dtype=torch.bool),
+                   "floor": torch.full_like(kappa, BALANCE_RANGE[0]),
+                   "lagrangian": torch.full_like(kappa, torch.finfo(kappa.dtype).max)}
+        return {**self._start(self.t0, self.beta0, balance), "steps": torch.zeros((), dtype=torch.long,
+                                                                                 device=self.t0.device)}
 
-    def _balance(self, kappa: Tensor, gap1: Tensor, gap2: Tensor, dual: Tensor) -> Tensor:
+    def _balance(self, state: State, new: State, b: Tensor, be2: Tensor, gap1: Tensor, gap2: Tensor,
+                 dual: Tensor) -> State:
         """Residual balancing: ``kappa`` ``(B,)`` times :data:`BALANCE_FACTOR` on the graphs whose
-        primal residual ``||(gap1, gap2)||`` exceeds :data:`BALANCE_RATIO` times the dual one
-        ``||dual||`` (``beta A^T (g+ - g)``), divided by it where the dual one is that much larger."""
+        primal residual ``||(gap1, gap2)||`` (``A t - g``, relaxed) exceeds :data:`BALANCE_RATIO`
+        times the dual one ``||dual||`` (``beta A^T (g+ - g)``) or which turned unstable (``L_beta``
+        of ``new`` up by more than :data:`BALANCE_UNSTABLE`; the new scale becomes the graph's floor), divided
+        by it where the dual one is that much larger and the floor allows."""
+        kappa, floor = state["kappa"], state["floor"]
         primal = torch.sqrt(item_norm(gap1, self.vb, self.n_items) ** 2 + item_norm(gap2, self.eb2, self.n_items) ** 2)
         dual = item_norm(dual, self.vb, self.n_items)
-        lo, hi = BALANCE_RANGE
-        up = (primal > BALANCE_RATIO * dual) & (kappa * BALANCE_FACTOR <= hi)
-        down = (dual > BALANCE_RATIO * primal) & (kappa / BALANCE_FACTOR >= lo)
-        return torch.where(up, kappa * BALANCE_FACTOR, torch.where(down, kappa / BALANCE_FACTOR, kappa))
+        m = self.i.shape[0]
+        f2 = psi_inv(new["g2"], self.pe.repeat(2))
+        r1, r2 = new["t"] - new["g1"], self._select(new["t"]) - new["g2"]
+        lagrangian = item_sum(self.graphs.weights ** (self.pe / 2) * (f2[:m] - f2[m:]).abs() ** self.pe, self.eb,
+                              self.n_items) \
+            + item_sum(new["rho1"] * r1 + 0.5 * b * r1 ** 2, self.vb, self.n_items) \
+            + item_sum(new["rho2"] * r2 + 0.5 * be2 * r2 ** 2, self.eb2, self.n_items)
+        unstable = lagrangian - state["lagrangian"] > BALANCE_UNSTABLE * lagrangian.abs()
+        up = ((primal > BALANCE_RATIO * dual) | unstable) & (kappa <= BALANCE_RANGE[1] / BALANCE_FACTOR)
+        down = (dual > BALANCE_RATIO * primal) & ~unstable & (kappa / BALANCE_FACTOR >= floor)
+        scaled = torch.where(up, kappa * BALANCE_FACTOR, torch.where(down, kappa / BALANCE_FACTOR, kappa))
+        return {"kappa": scaled, "settled": scaled == kappa, "floor": torch.where(unstable & up, scaled, floor),
+                "lagrangian": lagrangian}
 
     def step(self, state: State, active: Tensor) -> State:
         kappa = state["kappa"]
@@ -202,18 +229,17 @@ class ADMMScheme(Scheme):
         g2 = torch.cat([z1, z2])
         steps = state["steps"] + 1
         adapt = self.adaptive and int(steps) % ADAPT_EVERY == 0
-        settled = state["settled"]
-        if self.balancing and int(steps) % BALANCE_EVERY == 0:
-            dual = b * (g1 - state["g1"]) + self._select_adjoint(be2 * (g2 - state["g2"]))  # A^T diag(beta) (g+ - g)
-            balanced = self._balance(kappa, t1 - g1, st - g2, dual)
-            kappa, settled = balanced, balanced == kappa
         new = {"t": t, "g1": g1, "g2": g2, "rho1": state["rho1"] + b * (t1 - g1), "rho2": state["rho2"] + be2 * (st - g2),
                "beta_e": self._adapt(state["beta_e"], st - g2, t) if adapt else state["beta_e"],
-               "kappa": kappa, "settled": settled, "steps": steps}
+               **{key: state[key] for key in BALANCE_KEYS}, "steps": steps}
+        if self.balancing and int(steps) % BALANCE_EVERY == 0:
+            dual = b * (g1 - state["g1"]) + self._select_adjoint(be2 * (g2 - state["g2"]))  # A^T diag(beta) (g+ - g)
+            new.update(self._balance(state, new, b, be2, t1 - g1, st - g2, dual))
+        balance = {key: new[key] for key in BALANCE_KEYS}
         if self.restart:
             flip = item_sum(g1 * state["g1"], self.vb, self.n_items) < 0
             if bool(flip.any()):
-                fresh = {**self._start(t, new["beta_e"], new["kappa"]), "steps": steps}
+                fresh = {**self._start(t, new["beta_e"], balance), "steps": steps}
                 index = self.item_index()
                 new = {key: val if index[key] is None else torch.where(flip[index[key]], fresh[key], val)
                        for key, val in new.items()}
