@@ -114,13 +114,9 @@ def test_ols_eigenvalue_rmsr_and_porth():
     assert float(p_orthogonality(g, F, 2.0)[0, 2]) > 1e-3
 
 
-@pytest.mark.parametrize("p", [1.2, 1.5, 1.8, 2.0])
-def test_edge_prox_matches_brute_force(p):
-    rng = np.random.default_rng(3)
-    n = 25
-    v = rng.normal(size=(n, 2)) * 10 ** rng.uniform(-2, 0.3, n)[:, None]
-    gam = rng.choice([0.5, 5.0, 50.0], n)
-    q = p / (p - 1)
+def assert_prox_is_global(v: np.ndarray, gam: np.ndarray, p: float) -> None:
+    """edge_prox of the rows of ``v`` ``(n, 2)`` is no worse than multi-start Nelder-Mead."""
+    n, q = v.shape[0], p / (p - 1)
     z1, z2 = edge_prox(torch.as_tensor(v[:, 0]), torch.as_tensor(v[:, 1]), torch.as_tensor(gam),
                        torch.full((n,), p, dtype=torch.float64))
     for i in range(n):
@@ -130,6 +126,24 @@ def test_edge_prox_matches_brute_force(p):
         starts = [v[i], [0, 0], [v[i].mean()] * 2, v[i] / 2, [v[i, 0], -v[i, 0]], [v[i, 1], -v[i, 1]]]
         best = min(minimize(energy, s, method="Nelder-Mead", options={"xatol": 1e-12, "fatol": 1e-15}).fun for s in starts)
         assert energy([float(z1[i]), float(z2[i])]) <= best * (1 + 1e-9) + 1e-15, (i, v[i], gam[i])
+
+
+@pytest.mark.parametrize("p", [1.2, 1.5, 1.8, 2.0])
+def test_edge_prox_matches_brute_force(p):
+    rng = np.random.default_rng(3)
+    n = 25
+    v = rng.normal(size=(n, 2)) * 10 ** rng.uniform(-2, 0.3, n)[:, None]
+    assert_prox_is_global(v, rng.choice([0.5, 5.0, 50.0], n), p)
+
+
+@pytest.mark.parametrize("p, v, gam", [(1.8, (0.09608, -0.005218), 5.0), (1.8, (0.3739, -0.02889), 5.0),
+                                       (1.8, (0.2893, -0.0002108), 50.0), (1.2, (1.311, 0.134), 0.5)])
+def test_edge_prox_polishes_every_basin(p, v, gam):
+    """Inputs where the lowest sample lies outside the global minimiser's basin (the other branch of
+    the stationarity curve at p = 1.8, the bisector end instead of a narrow basin of the upper branch
+    at p = 1.2): polishing only the lowest sample ended 0.05-1 % above the minimum; edge_prox polishes
+    the lowest sample of each family."""
+    assert_prox_is_global(np.array([v]), np.array([gam]), p)
 
 
 def test_edge_prox_in_passes_equals_one_pass(monkeypatch):

@@ -113,7 +113,7 @@ PROX_CHUNK = 8192
 
 
 def edge_prox(v1: Tensor, v2: Tensor, gamma: Tensor, p: Tensor, z0: tuple[Tensor, Tensor] | None = None,
-              n_angles: int = 16, newton_steps: int = 8) -> tuple[Tensor, Tensor]:
+              n_angles: int = 8, newton_steps: int = 8) -> tuple[Tensor, Tensor]:
     """Per-edge ``argmin_z H_p(z) + gamma/2 |z - v|²`` (4.73), all inputs ``(M,)`` (``p`` in (1, 2]),
     in passes of :data:`PROX_CHUNK` edges (the edges are independent); see :func:`_edge_prox`."""
     p = p.to(v1).expand_as(v1)
@@ -133,11 +133,15 @@ def _edge_prox(v1: Tensor, v2: Tensor, gamma: Tensor, p: Tensor, z0: tuple[Tenso
     sample the stationarity curve ``C_p`` by explicit families -- the upper branch (``z2 >= 0``)
     ``rho(theta)`` at uniform angles and at angles clustering at both ends and at ``|z2| = |B|``, the lower branch
     (``z2 <= 0``) in polar form over its angle range and the segment ``[0, v]`` -- plus ``v``,
-    the bisector foot ``m (1, 1)`` and the warm start ``z0`` (a previous solution), keep the
-    lowest energy (the energy along the curve is multimodal), polish it by damped Newton and
-    map back. Checked against multi-start Nelder-Mead for p in {1.2, 1.5, 1.7, 1.8, 1.95}
-    (excess energy <= 1e-14 relative); for p close to 1 (1.05) and |v| > 1 the sampling can miss
-    the minimiser.
+    the bisector foot ``m (1, 1)`` and the warm start ``z0`` (a previous solution), polish the
+    lowest sample of each family (the upper branch, the lower branch, the rest) by damped Newton,
+    keep the lowest and map back. The energy along the curve is multimodal with narrow basins, so
+    the lowest sample alone often lies in the wrong one: over 10^5 random ``v`` (|v| 0.01-2) and
+    ``gamma`` in {0.5, 5, 50, 160} against 48 angles, polishing it alone missed the minimiser for
+    38 / 35 / 236 at p = 1.2 / 1.5 / 1.8 (up to 2 % above it, 16 angles); polishing one per family
+    misses 31 / 7 / 0 with 8 angles in the same time (each within 4e-2). Checked against multi-start
+    Nelder-Mead for p in {1.2, 1.5, 1.7, 1.8, 1.95} (excess energy <= 1e-14 relative); for p close
+    to 1 (1.05) and |v| > 1 the sampling can miss the minimiser.
     """
     lin = (p == 2)
     d = gamma * (v1 - v2) / (gamma + 4)
@@ -176,9 +180,17 @@ def _edge_prox(v1: Tensor, v2: Tensor, gamma: Tensor, p: Tensor, z0: tuple[Tenso
     if z0 is not None:
         families.append((*(w[:, None] for w in to_cone(*z0)), yes[:, :1]))
     z1s, z2s, valid = (torch.cat(parts, 1) for parts in zip(*families))
-    Es = torch.where(valid, _energy(z1s, z2s, *col), torch.full_like(z1s, float("inf")))
-    best = Es.nan_to_num(float("inf")).argmin(1, keepdim=True)
-    z1, z2 = z1s.gather(1, best)[:, 0], z2s.gather(1, best)[:, 0]
-    z1, z2 = _newton_polish(z1, z2, a, b, gamma, pc, r, q, newton_steps)
+    group = torch.cat([torch.full((f[0].shape[1],), min(k, 2), device=a.device) for k, f in enumerate(families)])
+    Es = torch.where(valid, _energy(z1s, z2s, *col), torch.full_like(z1s, float("inf"))).nan_to_num(float("inf"))
+    polished = []
+    for k in range(3):  # the upper branch, the lower branch, the rest: polish the lowest sample of each
+        best = torch.where(group == k, Es, float("inf")).argmin(1, keepdim=True)
+        c1, c2 = _newton_polish(z1s.gather(1, best)[:, 0], z2s.gather(1, best)[:, 0], a, b, gamma, pc, r, q,
+                                newton_steps)
+        polished.append((c1, c2, _energy(c1, c2, a, b, gamma, pc, q).nan_to_num(float("inf"))))
+    z1, z2, E = polished[0]
+    for c1, c2, Ec in polished[1:]:
+        keep = Ec < E
+        z1, z2, E = torch.where(keep, c1, z1), torch.where(keep, c2, z2), torch.where(keep, Ec, E)
     z1, z2 = to_cone(z1, z2)
     return torch.where(lin, lin1, z1), torch.where(lin, lin2, z2)
