@@ -21,7 +21,7 @@ Prints lambda_OLS, lambda_Rp, RMSR, pOrth (at ||f||_p = 1) and iterations beside
 Usage: ``python scripts/reproduce_tables4.py [--quick] [--threads N] [--only 1|41|42|3] [--iters N]
 [--level_iters N] [--step DP] [--methods pgd,admm] [--init p2|continuation] [--n_starts S]
 [--beta B] [--edge_penalty fixed|adaptive] [--relaxation A] [--nodal_every N] [--tol T]
-[--residual_balancing 0|1]``.
+[--residual_balancing 0|1] [--pgd armijo|thesis]``.
 """
 
 from __future__ import annotations
@@ -83,6 +83,8 @@ TABLE42 = {
           "porth": (1.83e-15, 8.59e-16, 1.36e-15, 6.10e-16, 6.64e-7, 6.79e-7)},
 }
 PGD = {"method": "pgd", "alpha": 1.0, "line_search": True, "renormalize": True}
+#: the thesis's M-PGD: a fixed step (hand-tuned in [1e-4, 1e-1]), no line search (spec §3)
+PGD_THESIS = {"method": "pgd", "alpha": 0.05}
 ADMM = {"method": "admm", "beta": 5.0}
 
 
@@ -216,7 +218,9 @@ def main() -> None:
                       tol=(float, 1e-12, "Example 2: stop rule (4.49) tolerance (the thesis does not give it)"),
                       nodal_every=(int, 0, "Example 2: period of the nodal-vertex descent, both methods (0: off, "
                                            "the thesis)"),
-                      residual_balancing=(int, 0, "Example 2: M-ADMM residual balancing (1: on; 0: off, the thesis)"))
+                      residual_balancing=(int, 0, "Example 2: M-ADMM residual balancing (1: on; 0: off, the thesis)"),
+                      pgd=(str, "armijo", "Example 2: M-PGD with Armijo and renormalisation (armijo) or the thesis's "
+                                          "fixed step 0.05 (thesis)"))
     square = grid_graph(15, diagonal="parallel")
     v, f = octahedron_sphere(3)
     sphere = mesh_graph(Meshes([v], [f]))
@@ -225,7 +229,9 @@ def main() -> None:
     methods = tuple(args.methods.split(","))
     admm = {**ADMM, "beta": args.beta, "edge_penalty": args.edge_penalty, "relaxation": args.relaxation,
             "nodal_every": args.nodal_every, "residual_balancing": bool(args.residual_balancing)}
-    pgd = {**PGD, "nodal_every": args.nodal_every}
+    if args.pgd not in ("armijo", "thesis"):
+        raise SystemExit(f"--pgd must be armijo or thesis, got {args.pgd!r}")
+    pgd = {**(PGD if args.pgd == "armijo" else PGD_THESIS), "nodal_every": args.nodal_every}
     if args.only in (0, 1):
         example1("square", square, p2_iters, (5.0,))
         example1("sphere", sphere, p2_iters, (5.0, 1.0))
