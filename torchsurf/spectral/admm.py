@@ -56,8 +56,8 @@ f2: ``R_p`` 0.009649 after 150 iterations). Balancing settles at ``beta / 16`` w
 iterations and reaches 0.009449 (0.009299 after 700, below M-PGD's converged 0.009303).
 The splitting is non-convex, and a penalty too small makes it unstable even inside the balanced
 band: on the 258-vertex octahedron sphere with relaxation 1.6, the start's transient halves
-``beta`` two or three times, after which ``g`` leaves ``A t`` (at p = 1.5, ``R_p`` 3.1 after 200
-iterations instead of 0.2995). The augmented Lagrangian ``L_beta`` shows it: a stable run lowers it
+``beta`` three times, after which ``g`` leaves ``A t`` (at p = 1.5, ``R_p`` 0.475 and RMSR 0.12
+after 200 iterations instead of 0.2995 and 1.5e-3). The augmented Lagrangian ``L_beta`` shows it: a stable run lowers it
 up to fluctuations of about 6e-4 relative per check, an unstable one raises it by 7e-3 to 4e-2 per
 check from the start of the drift. A graph whose ``L_beta`` rose by more than
 :data:`BALANCE_UNSTABLE` relative since its last check doubles its penalties and keeps that scale
