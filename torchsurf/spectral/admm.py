@@ -57,9 +57,9 @@ iterations and reaches 0.009449 (0.009299 after 700, below M-PGD's converged 0.0
 The splitting is non-convex, and a penalty too small makes it unstable even inside the balanced
 band: on the 258-vertex octahedron sphere with relaxation 1.6, the start's transient halves
 ``beta`` three times, after which ``g`` leaves ``A t`` (at p = 1.5, ``R_p`` 0.475 and RMSR 0.12
-after 200 iterations instead of 0.2995 and 1.5e-3). The augmented Lagrangian ``L_beta`` shows it: a stable run lowers it
-up to fluctuations of about 6e-4 relative per check, an unstable one raises it by 7e-3 to 4e-2 per
-check from the start of the drift. A graph whose ``L_beta`` rose by more than
+after 200 iterations instead of 0.2995 and 1.5e-3). The augmented Lagrangian ``L_beta`` shows it:
+a stable run lowers it up to fluctuations of about 6e-4 relative per check, an unstable one raises
+it by 7e-3 to 4e-2 per check from the start of the drift. A graph whose ``L_beta`` rose by more than
 :data:`BALANCE_UNSTABLE` relative since its last check doubles its penalties and keeps that scale
 as its floor (it is never halved below it again); the sphere then settles at ``beta / 2``.
 """
@@ -74,8 +74,8 @@ from ..loop import Scheme, State, item_median, item_norm, item_sum, relative_cha
 from ..structures.graphs import Graphs
 from .nodal import check_period, nodal_step
 from .pgd import q_normalize
-from .plaplacian import check_exponent, psi_inv, transformed_rayleigh_quotient
-from .prox import edge_prox, project_q_sphere
+from .plaplacian import check_exponent, transformed_rayleigh_quotient
+from .prox import edge_energy, edge_prox, project_q_sphere
 from .subspace import project_out, scaled_basis
 
 EDGE_PENALTIES = ("fixed", "adaptive")
@@ -144,6 +144,7 @@ class ADMMScheme(Scheme):
         self.prox = prox or {}
         self.i, self.j = graphs.edges[:, 0], graphs.edges[:, 1]
         self.pe = self.p[self.eb]
+        self.weight = graphs.weights ** (self.pe / 2)  # w_e^(p/2), G_2's edge weight
         self.inv_weight = graphs.weights ** (-self.pe / 2)  # gamma_e = beta_e / w_e^(p/2)
         self.beta0 = torch.full_like(graphs.weights, beta).to(t0)
         self._weighting = None
@@ -199,10 +200,9 @@ class ADMMScheme(Scheme):
         primal = torch.sqrt(item_norm(gap1, self.vb, self.n_items) ** 2 + item_norm(gap2, self.eb2, self.n_items) ** 2)
         dual = item_norm(dual, self.vb, self.n_items)
         m = self.i.shape[0]
-        f2 = psi_inv(new["g2"], self.pe.repeat(2))
         r1, r2 = new["t"] - new["g1"], self._select(new["t"]) - new["g2"]
-        lagrangian = item_sum(self.graphs.weights ** (self.pe / 2) * (f2[:m] - f2[m:]).abs() ** self.pe, self.eb,
-                              self.n_items) \
+        split = self.weight * edge_energy(new["g2"][:m], new["g2"][m:], self.pe, self.q[self.eb])  # G_2(g2) per edge
+        lagrangian = item_sum(split, self.eb, self.n_items) \
             + item_sum(new["rho1"] * r1 + 0.5 * b * r1 ** 2, self.vb, self.n_items) \
             + item_sum(new["rho2"] * r2 + 0.5 * be2 * r2 ** 2, self.eb2, self.n_items)
         unstable = lagrangian - state["lagrangian"] > BALANCE_UNSTABLE * lagrangian.abs()
@@ -235,11 +235,10 @@ class ADMMScheme(Scheme):
         if self.balancing and int(steps) % BALANCE_EVERY == 0:
             dual = b * (g1 - state["g1"]) + self._select_adjoint(be2 * (g2 - state["g2"]))  # A^T diag(beta) (g+ - g)
             new.update(self._balance(state, new, b, be2, t1 - g1, st - g2, dual))
-        balance = {key: new[key] for key in BALANCE_KEYS}
         if self.restart:
             flip = item_sum(g1 * state["g1"], self.vb, self.n_items) < 0
             if bool(flip.any()):
-                fresh = {**self._start(t, new["beta_e"], balance), "steps": steps}
+                fresh = {**self._start(t, new["beta_e"], {key: new[key] for key in BALANCE_KEYS}), "steps": steps}
                 index = self.item_index()
                 new = {key: val if index[key] is None else torch.where(flip[index[key]], fresh[key], val)
                        for key, val in new.items()}

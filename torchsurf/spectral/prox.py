@@ -57,15 +57,20 @@ def project_q_sphere(c: Tensor, q: Tensor, owner: Tensor, n_items: int, y0: Tens
     return y
 
 
+def edge_energy(z1: Tensor, z2: Tensor, p: Tensor, q: Tensor) -> Tensor:
+    """``H_p(z) = |psi_q(z1) - psi_q(z2)|^p`` elementwise (``q = p / (p - 1)``)."""
+    return (psi(z1, q) - psi(z2, q)).abs() ** p
+
+
 def _energy(z1: Tensor, z2: Tensor, a: Tensor, b: Tensor, gamma: Tensor, p: Tensor, q: Tensor) -> Tensor:
     """``H_p(z) + gamma/2 |z - (a, b)|²`` elementwise."""
-    return (psi(z1, q) - psi(z2, q)).abs() ** p + 0.5 * gamma * ((z1 - a) ** 2 + (z2 - b) ** 2)
+    return edge_energy(z1, z2, p, q) + 0.5 * gamma * ((z1 - a) ** 2 + (z2 - b) ** 2)
 
 
 def _newton_polish(z1, z2, a, b, gamma, p, r, q, iters: int):
     """Damped Newton on ``grad E = 0`` in the cone ``z1 >= |z2|`` (Hessian shifted to positive
     definite where ``E`` is not convex); a step is kept only when it lowers ``E`` (full, half or
-    quarter step)."""
+    quarter step). Returns ``z1``, ``z2`` and their energy ``E``."""
     E = _energy(z1, z2, a, b, gamma, p, q)
     for _ in range(iters):
         x = psi(z1, q) - psi(z2, q)
@@ -90,7 +95,7 @@ def _newton_polish(z1, z2, a, b, gamma, p, r, q, iters: int):
             Ec = _energy(c1, c2, a, b, gamma, p, q)
             better = torch.isfinite(Ec) & (Ec < E) & (c1 >= c2.abs())
             z1, z2, E = torch.where(better, c1, z1), torch.where(better, c2, z2), torch.where(better, Ec, E)
-    return z1, z2
+    return z1, z2, E
 
 
 def _polar_lower(a: Tensor, nb: Tensor, r: Tensor, tau: Tensor) -> tuple[Tensor, Tensor]:
@@ -185,9 +190,9 @@ def _edge_prox(v1: Tensor, v2: Tensor, gamma: Tensor, p: Tensor, z0: tuple[Tenso
     polished = []
     for k in range(3):  # the upper branch, the lower branch, the rest: polish the lowest sample of each
         best = torch.where(group == k, Es, float("inf")).argmin(1, keepdim=True)
-        c1, c2 = _newton_polish(z1s.gather(1, best)[:, 0], z2s.gather(1, best)[:, 0], a, b, gamma, pc, r, q,
-                                newton_steps)
-        polished.append((c1, c2, _energy(c1, c2, a, b, gamma, pc, q).nan_to_num(float("inf"))))
+        c1, c2, Ec = _newton_polish(z1s.gather(1, best)[:, 0], z2s.gather(1, best)[:, 0], a, b, gamma, pc, r, q,
+                                    newton_steps)
+        polished.append((c1, c2, Ec.nan_to_num(float("inf"))))
     z1, z2, E = polished[0]
     for c1, c2, Ec in polished[1:]:
         keep = Ec < E
