@@ -8,6 +8,7 @@ import torch
 
 from torchsurf.errors import InputError
 from torchsurf.ops import face_normals, normal_jump_operator
+from torchsurf.ops.geometry import rowdot
 from torchsurf.restoration.admm import Problem, RestorationScheme
 from torchsurf.restoration.energy import (
     firm_threshold,
@@ -18,6 +19,7 @@ from torchsurf.restoration.energy import (
 )
 from torchsurf.restoration.params import RestorationParams, load_params
 from torchsurf.restoration.pipeline import denoise, restore
+from torchsurf.restoration.vstep import FaceFrame, SearchLine
 from torchsurf.structures import Meshes, box, icosphere
 
 
@@ -121,7 +123,7 @@ def closed_form_gradient(v, f, z, lam, mask, target):
     return g
 
 
-def test_vstep_gradient_matches_closed_form_and_finite_differences(device):
+def test_vstep_gradient_matches_closed_form_autograd_and_finite_differences(device):
     torch.manual_seed(0)
     v, f = icosphere(2)
     v = v + 0.02 * torch.randn_like(v)
@@ -129,13 +131,45 @@ def test_vstep_gradient_matches_closed_form_and_finite_differences(device):
     z = torch.randn(f.shape[0], 3, dtype=torch.float64)
     v, f, mask, z = v.to(device), f.to(device), mask.to(device), z.to(device)
     scheme = _scheme(v, f, mask=mask)
-    _, grad = scheme.vstep_gradient(v, z)
+    grad = scheme.vstep_gradient(v, z)
     ref = closed_form_gradient(v, f, z, 0.7, mask, scheme.problem.target)
     assert grad.device == v.device and torch.allclose(grad, ref, rtol=1e-10, atol=1e-10)
+    x = v.clone().requires_grad_(True)
+    (auto,) = torch.autograd.grad(scheme.vstep_energy(x, z).sum(), x)
+    assert torch.allclose(grad, auto, rtol=1e-10, atol=1e-12)
     direction = torch.randn_like(v)
     h = 1e-6
-    fd = (scheme._vstep_energy(v + h * direction, z) - scheme._vstep_energy(v - h * direction, z)) / (2 * h)
+    fd = (scheme.vstep_energy(v + h * direction, z) - scheme.vstep_energy(v - h * direction, z)) / (2 * h)
     assert float(fd) == pytest.approx(float((grad * direction).sum()), rel=1e-6)
+
+
+def test_vstep_gradient_is_zero_on_zero_area_faces_as_autograd():
+    v0, f = icosphere(1)
+    scheme = _scheme(v0, f)
+    v = v0.clone()
+    v[f[0, 1]] = v[f[0, 0]]  # face 0 (and its neighbour across that edge) collapse
+    z = torch.randn(f.shape[0], 3, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
+    x = v.clone().requires_grad_(True)
+    (auto,) = torch.autograd.grad(scheme.vstep_energy(x, z).sum(), x)
+    assert torch.isfinite(scheme.vstep_gradient(v, z)).all()
+    assert torch.allclose(scheme.vstep_gradient(v, z), auto, rtol=1e-10, atol=1e-12)
+
+
+def test_search_line_polynomials_equal_the_trial_vertices_normals(device):
+    """Along V - s G, the quadratic cross product and the quartic |c(s)|² are exact: the normal
+    term and the frame at s equal those recomputed from the trial vertices."""
+    g = torch.Generator().manual_seed(4)
+    v, f = icosphere(2)
+    v, f = (v + 0.05 * torch.randn(v.shape, generator=g, dtype=v.dtype)).to(device), f.to(device)
+    z = torch.randn(f.shape[0], 3, generator=g, dtype=v.dtype).to(device)
+    grad = torch.randn(v.shape, generator=g, dtype=v.dtype).to(device)
+    line = SearchLine.along(FaceFrame.of(v, f), grad, f, z)
+    for s in (0.0, 1e-3, 0.05, 0.7):
+        trial = v - s * grad
+        assert torch.allclose(line.normal_term(s), rowdot(z, face_normals(trial, f)), rtol=1e-12, atol=1e-12)
+        frame = line.frame_at(torch.full((f.shape[0],), s, dtype=v.dtype, device=device))
+        assert torch.allclose(frame.cross, FaceFrame.of(trial, f).cross, rtol=1e-12, atol=1e-12)
+        assert torch.allclose(frame.normals(), face_normals(trial, f), rtol=1e-12, atol=1e-12)
 
 
 def test_vstep_energy_gradcheck():
@@ -143,7 +177,7 @@ def test_vstep_energy_gradcheck():
     v = v + 0.02 * torch.randn(v.shape, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
     scheme = _scheme(v, f)
     z = torch.randn(f.shape[0], 3, dtype=torch.float64)
-    assert torch.autograd.gradcheck(lambda x: scheme._vstep_energy(x, z), (v.clone().requires_grad_(True),))
+    assert torch.autograd.gradcheck(lambda x: scheme.vstep_energy(x, z), (v.clone().requires_grad_(True),))
 
 
 def test_armijo_step_decreases_vstep_energy_per_mesh(device):
@@ -151,10 +185,11 @@ def test_armijo_step_decreases_vstep_energy_per_mesh(device):
     z = (-30 * face_normals(v, f)).to(device)
     v, f = noisy(v, f, 0.3).to(device), f.to(device)
     scheme = _scheme(v, f)
-    before = scheme._vstep_energy(v, z)
-    new, step = scheme.v_step(v, z, torch.tensor([1e-2], dtype=torch.float64, device=device),
-                              torch.tensor([True], device=device))
-    assert float(scheme._vstep_energy(new, z)) < float(before) and float(step) > 0
+    before = scheme.vstep_energy(v, z)
+    new, step, frame = scheme.v_step(v, z, torch.tensor([1e-2], dtype=torch.float64, device=device),
+                                     torch.tensor([True], device=device))
+    assert float(scheme.vstep_energy(new, z)) < float(before) and float(step) > 0
+    assert torch.allclose(frame.normals(), face_normals(new, f), rtol=1e-12, atol=1e-12)
 
 
 # ---- N-step --------------------------------------------------------------------------------

@@ -15,6 +15,7 @@ from typing import Callable
 import torch
 
 from ..errors import InputError, NonFiniteError, SolverError, format_indices
+from .segments import Segments
 from .sparse import SparseMatrix, check_dense, check_finite
 
 Operator = Callable[[torch.Tensor], torch.Tensor]
@@ -194,9 +195,10 @@ def cg(A, B: torch.Tensor, x0: torch.Tensor | None = None, rtol: float = 1e-10,
         preconditioner: ``"jacobi"`` (inverse diagonal of A; needs an explicit matrix), ``None``,
             or a callable R -> M^-1 R on (n, k) blocks (M SPD).
         raise_on_fail: raise :class:`SolverError` when a column misses its tolerance.
-        groups: optional (n,) long block index of every row, in ``[0, G)``; the tolerances and
-            the result's per-column fields then hold per (group, column): ``iterations``,
-            ``residuals`` and ``converged`` are (G, k).
+        groups: optional (n,) long block index of every row, in ``[0, G)``, or the
+            :class:`~torchsurf.linalg.segments.Segments` of contiguous blocks (segment sums,
+            the fast path); the tolerances and the result's per-column fields then hold per
+            (group, column): ``iterations``, ``residuals`` and ``converged`` are (G, k).
 
     Returns:
         :class:`KrylovResult`.
@@ -271,15 +273,23 @@ def _reductions(pb: _Problem, groups):
     sums over the row ``groups`` -- and the map of those scalars back onto the rows."""
     if groups is None:
         return _dot, lambda s: s
-    if not isinstance(groups, torch.Tensor) or groups.shape != (pb.B.shape[0],) or groups.dtype != torch.long:
-        raise InputError(f"groups must be a ({pb.B.shape[0]},) long tensor")
-    groups = groups.to(pb.B.device)
-    n_groups = int(groups.max()) + 1 if groups.numel() else 0
+    if not isinstance(groups, Segments):
+        if not isinstance(groups, torch.Tensor) or groups.shape != (pb.B.shape[0],) or groups.dtype != torch.long:
+            raise InputError(f"groups must be a ({pb.B.shape[0]},) long tensor or Segments")
+        groups = groups.to(pb.B.device)
+        if groups.numel() and bool((groups[1:] < groups[:-1]).any()):
+            n_groups = int(groups.max()) + 1
 
-    def dot(U, V):  # the same summation order for a block alone and in a batch
-        return U.new_zeros(n_groups, U.shape[1]).index_add_(0, groups, U * V)
+            def dot(U, V):
+                return U.new_zeros(n_groups, U.shape[1]).index_add_(0, groups, U * V)
 
-    return dot, lambda s: s[groups]
+            return dot, lambda s: s[groups]
+        groups = Segments.of(groups, int(groups.max()) + 1 if groups.numel() else 0)
+    if groups.n_rows != pb.B.shape[0]:
+        raise InputError(f"groups cover {groups.n_rows} rows, B has {pb.B.shape[0]}")
+    if groups.n_items == 1:  # one group: the plain column sums, and scalars broadcast
+        return lambda U, V: _dot(U, V)[None], lambda s: s
+    return lambda U, V: groups.sum(U * V), groups.expand
 
 
 def bicgstab(A, B: torch.Tensor, x0: torch.Tensor | None = None, rtol: float = 1e-10,

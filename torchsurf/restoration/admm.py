@@ -26,19 +26,21 @@ import torch
 
 from ..errors import InputError
 from ..linalg import SparseMatrix, cg, solve
+from ..linalg.segments import Segments
 from ..loop import Scheme, item_norm, relative_change
 from ..ops.assembly import Pattern, entry_pattern
-from ..ops.geometry import face_normals, rowdot
+from ..ops.geometry import edge_lengths, face_normals, rowdot
 from ..structures.meshes import Meshes
 from .energy import (
     JumpOperator,
     firm_threshold,
     interior_edges,
     jump_operator,
-    restoration_energy,
+    mc_penalty,
     sharp_edge_mask,
 )
 from .params import RestorationParams
+from .vstep import FaceFrame, SearchLine, normal_term_gradient
 
 #: Backtracking halvings before a V-step gives up on a mesh for this inner iteration.
 MAX_BACKTRACKS = 40
@@ -115,12 +117,17 @@ class RestorationScheme(Scheme):
         self.beta2 = _per_mesh(self.params, "beta2", v)[self.fb]
         self.ratio = self.beta2 / self.beta1_mesh[self.fb]  # beta2 / beta1 per face
         self.threshold = _per_mesh(self.params, "threshold", v)[self.eb]
+        self.inv_beta1 = 1 / self.beta1
+        self.inv_beta1_f = (1 / self.beta1_mesh)[self.fb]
         self.gram = gram_pattern(self.face_a, self.face_b, self.faces.shape[0])
+        self.vert_segments = Segments.of(self.vb, self.n_items)
+        self.face_segments = Segments.of(self.fb, self.n_items)
         self.refresh = torch.tensor([p.refresh_every for p in self.params], device=v.device)
         self.any_refresh = any(p.refresh_every for p in self.params)
 
     def item_index(self):
-        return {"verts": self.vb, "normals": self.fb, "rho2": self.fb, "rho1": self.eb, "sharp": self.eb}
+        return {"verts": self.vb, "normals": self.fb, "rho2": self.fb, "rho1": self.eb, "sharp": self.eb,
+                "lengths": self.eb}
 
     def _sharp(self, normals: torch.Tensor) -> torch.Tensor:
         free = sharp_edge_mask(normals, self.face_a, self.face_b, self.threshold)
@@ -129,15 +136,21 @@ class RestorationScheme(Scheme):
     def init(self):
         v = self.problem.meshes.verts_packed()
         v = v if self.differentiable else v.detach()
-        n = face_normals(v, self.faces)
+        n = FaceFrame.of(v, self.faces).normals()
+        lengths = edge_lengths(v, self.edges)
+        sharp = self._sharp(n)
         zeros_b = v.new_zeros(self.n_items)
         return {"verts": v, "normals": n, "rho1": v.new_zeros(self.edges.shape[0], 3), "rho2": torch.zeros_like(n),
-                "sharp": self._sharp(n), "step": torch.full_like(zeros_b, self.p0.step_init),
-                "count": zeros_b.clone(), "res_t": zeros_b.clone(), "res_n": zeros_b.clone()}
+                "sharp": sharp, "lengths": lengths, "step": torch.full_like(zeros_b, self.p0.step_init),
+                "count": zeros_b.clone(), "res_t": zeros_b.clone(), "res_n": zeros_b.clone(),
+                "energy": self._energy(v, n, lengths, sharp)}
 
     def _D(self, verts: torch.Tensor) -> JumpOperator:
         verts = verts if self.differentiable else verts.detach()
         return jump_operator(verts, self.edges, self.face_a, self.face_b, self.faces.shape[0])
+
+    def _jump(self, lengths: torch.Tensor) -> JumpOperator:
+        return JumpOperator(self.face_a, self.face_b, lengths, self.faces.shape[0])
 
     # ---- the three sub-steps --------------------------------------------------------------
     def t_step(self, DN: torch.Tensor, rho1: torch.Tensor, sharp: torch.Tensor) -> torch.Tensor:
@@ -150,78 +163,71 @@ class RestorationScheme(Scheme):
                normals_v: torch.Tensor, guess: torch.Tensor) -> torch.Tensor:
         """(F, 3) unit normals solving ``(DᵀD + c I) N = c N(V) + rho2/beta1 + Dᵀ(t - rho1/beta1)``."""
         c = self.ratio
-        inv_beta1_f = (1 / self.beta1_mesh)[self.fb][:, None]
-        rhs = c[:, None] * normals_v + rho2 * inv_beta1_f + D.adjoint(t - rho1 / self.beta1[:, None])
-        A = gram_matrix(self.gram, D, c)
+        rhs = c[:, None] * normals_v + rho2 * self.inv_beta1_f[:, None] + D.adjoint(t - rho1 * self.inv_beta1[:, None])
+        diagonal = D.gram_diagonal() + c
+        sq = D.lengths ** 2
+        source = torch.cat([diagonal, -sq, -sq])
         if self.p0.n_solver == "direct":
-            sol = solve(A, rhs)
-        else:  # CSR products: several times cheaper per CG iteration than matrix-free gathers
-            sol = cg(SparseMatrix.from_coo(A), rhs, x0=guess, rtol=self.p0.cg_rtol, maxiter=self.p0.cg_maxiter,
-                     raise_on_fail=False, groups=self.fb).solution
-        return sol / sol.norm(dim=1, keepdim=True).clamp(min=torch.finfo(sol.dtype).tiny)
+            sol = solve(self.gram.build(source), rhs)
+        else:  # CSR products on the pattern built once; Jacobi from the diagonal at hand
+            A = SparseMatrix(self.gram.sparsity.csr(source.detach().index_select(0, self.gram.perm)))
+            inv_diagonal = diagonal.detach().reciprocal()[:, None]
+            sol = cg(A, rhs, x0=guess, rtol=self.p0.cg_rtol, maxiter=self.p0.cg_maxiter,
+                     preconditioner=lambda R: R * inv_diagonal, raise_on_fail=False, groups=self.face_segments
+                     ).solution
+        return sol * rowdot(sol, sol).clamp(min=torch.finfo(sol.dtype).tiny).rsqrt()[:, None]
 
-    def _vstep_energy(self, verts: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        """(B,) ``J_V`` up to a constant: ``lam/2 |M_V (V - V_0)|² + <z, N(V)>`` (spec §2.4 c)."""
+    def vstep_energy(self, verts: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """(B,) ``J_V`` up to a constant: ``lam/2 |M_V (V - V_0)|² + <z, N(V)>`` (thesis §2.2.3),
+        the function that :meth:`vstep_gradient` differentiates and :meth:`armijo_steps` lowers."""
         pb = self.problem
         d = verts - pb.target
         fid = 0.5 * self.lam * pb.vertex_mask * rowdot(d, d)
         out = verts.new_zeros(self.n_items).index_add_(0, self.vb, fid)
         return out.index_add_(0, self.fb, rowdot(z, face_normals(verts, self.faces)))
 
-    def _vstep_change(self, verts: torch.Tensor, trial: torch.Tensor, normals: torch.Tensor, z: torch.Tensor
-                      ) -> torch.Tensor:
-        """(B,) ``J_V(trial) - J_V(verts)`` summed from per-vertex and per-face differences, which
-        keeps the Armijo test exact where the totals would cancel (``normals``: ``N(verts)``)."""
-        pb = self.problem
-        fid = 0.5 * self.lam * pb.vertex_mask * rowdot(trial - verts, trial + verts - 2 * pb.target)
-        out = verts.new_zeros(self.n_items).index_add_(0, self.vb, fid)
-        return out.index_add_(0, self.fb, rowdot(z, face_normals(trial, self.faces) - normals))
+    def vstep_gradient(self, verts: torch.Tensor, z: torch.Tensor, frame: FaceFrame | None = None) -> torch.Tensor:
+        """(V, 3) gradient of ``J_V`` in ``verts`` (closed form, thesis eq. 2.26); ``z`` (F, 3) is
+        ``rho2 - beta2 N`` and ``frame`` the :class:`FaceFrame` of ``verts`` if already at hand.
 
-    def vstep_gradient(self, verts: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(J_V (B,), grad (V, 3))``: the partial gradient of ``J_V`` in ``verts``, by autograd;
-        ``z`` (F, 3) is ``rho2 - beta2 N``.
-
-        In differentiable mode the gradient is taken by ``torch.func.grad``: the partial
-        derivative holds ``z``, ``lam`` and the target fixed even where they depend on ``verts``
-        through the outer graph, and the result stays differentiable in all of them.
+        Built from differentiable torch operations, so in differentiable mode its own derivative
+        (the second derivatives of ``J_V``) enters the unrolled gradient.
         """
-        if self.differentiable:
-            def total(x):
-                energy = self._vstep_energy(x, z)
-                return energy.sum(), energy.detach()
-
-            grad, energy = torch.func.grad(total, has_aux=True)(verts)
-            return energy, grad
-        with torch.enable_grad():
-            x = verts.detach().requires_grad_(True)
-            energy = self._vstep_energy(x, z)
-            (grad,) = torch.autograd.grad(energy.sum(), x)
-        return energy.detach(), grad
+        pb = self.problem
+        frame = FaceFrame.of(verts, self.faces) if frame is None else frame
+        fidelity = (self.lam * pb.vertex_mask)[:, None] * (verts - pb.target)
+        return fidelity + normal_term_gradient(frame, z, self.faces, verts.shape[0])
 
     @torch.no_grad()
-    def armijo_steps(self, verts: torch.Tensor, grad: torch.Tensor, z: torch.Tensor, step: torch.Tensor,
+    def armijo_steps(self, verts: torch.Tensor, grad: torch.Tensor, line: SearchLine, step: torch.Tensor,
                      active: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Per-mesh Armijo backtracking (thesis 2.28) along ``-grad`` (V, 3).
 
         The first trial is ``min(2 * step, step_max)``, halved (``armijo_shrink``) until
-        ``J_V`` falls by at least ``c1 * step * |grad|²``. Computed without autograd: the steps
-        are locally constant functions of the inputs.
+        ``J_V`` falls by at least ``c1 * step * |grad|²``. The change of ``J_V`` is exact in
+        each term: the fidelity's is a quadratic in the step from three per-mesh sums, the
+        normal term's is summed from per-face differences on the ``line`` (:class:`SearchLine`).
+        Computed without autograd: the steps are locally constant functions of the inputs.
 
         Returns:
             ``(taken, step)``, both (B,): the accepted step (0 where none was accepted or the
             mesh is inactive) and the updated last accepted step.
         """
-        p = self.p0
-        normals = face_normals(verts, self.faces)
-        gsq = item_norm(grad, self.vb, self.n_items) ** 2
+        p, pb = self.p0, self.problem
+        weight = self.lam * pb.vertex_mask
+        sums = self.vert_segments.sum(torch.stack([weight * rowdot(grad, verts - pb.target),
+                                                   0.5 * weight * rowdot(grad, grad), rowdot(grad, grad)], dim=1))
+        linear, quadratic, gsq = -sums[:, 0], sums[:, 1], sums[:, 2]
+        start = line.normal_term(0.0)
         trial_step = torch.minimum(2 * step, torch.full_like(step, p.step_max))
         pending = active & (gsq > 0)
         taken = torch.zeros_like(step)
         for _ in range(MAX_BACKTRACKS):
             if not bool(pending.any()):
                 break
-            trial = verts - (trial_step * pending)[self.vb, None] * grad
-            ok = self._vstep_change(verts, trial, normals, z) <= -p.armijo_c1 * trial_step * gsq
+            s = trial_step * pending
+            normal_change = self.face_segments.sum(line.normal_term(self.face_segments.expand(s)) - start)
+            ok = s * (linear + s * quadratic) + normal_change <= -p.armijo_c1 * trial_step * gsq
             accept = pending & ok
             taken = torch.where(accept, trial_step, taken)
             step = torch.where(accept, trial_step, step)
@@ -229,27 +235,44 @@ class RestorationScheme(Scheme):
             trial_step = torch.where(pending, trial_step * p.armijo_shrink, trial_step)
         return taken, step
 
-    def v_step(self, verts: torch.Tensor, z: torch.Tensor, step: torch.Tensor, active: torch.Tensor
-               ) -> tuple[torch.Tensor, torch.Tensor]:
+    def v_step(self, verts: torch.Tensor, z: torch.Tensor, step: torch.Tensor, active: torch.Tensor,
+               frame: FaceFrame | None = None) -> tuple[torch.Tensor, torch.Tensor, FaceFrame]:
         """``gd_steps`` gradient steps with per-mesh Armijo backtracking (thesis 2.28).
 
-        Returns the new vertices (V, 3) and the last accepted step per mesh (B,).
+        Returns the new vertices (V, 3), the last accepted step per mesh (B,) and the new
+        vertices' :class:`FaceFrame`.
         """
+        frame = FaceFrame.of(verts, self.faces) if frame is None else frame
         for _ in range(self.p0.gd_steps):
-            _, grad = self.vstep_gradient(verts, z)
-            taken, step = self.armijo_steps(verts.detach(), grad.detach(), z.detach(), step, active)
-            verts = verts - taken[self.vb, None] * grad
-        return verts, step
+            grad = self.vstep_gradient(verts, z, frame)
+            line = SearchLine.along(frame, grad, self.faces, z)
+            taken, step = self.armijo_steps(verts.detach(), grad.detach(), line, step, active)
+            verts = verts - self.vert_segments.expand(taken)[:, None] * grad
+            frame = line.frame_at(self.face_segments.expand(taken))
+        return verts, step, frame
+
+    def _energy(self, verts: torch.Tensor, normals_v: torch.Tensor, lengths: torch.Tensor, sharp: torch.Tensor
+                ) -> torch.Tensor:
+        """(B,) ``J`` of eq. 2.4 from the vertices, their face normals and edge lengths."""
+        pb = self.problem
+        d = verts - pb.target
+        fidelity = self.vert_segments.sum(0.5 * self.lam * pb.vertex_mask * rowdot(d, d))
+        jump = self._jump(lengths).apply(normals_v)
+        sq = rowdot(jump, jump)
+        reg = torch.where(sharp, mc_penalty(sq.clamp(min=0).sqrt(), self.a), sq)
+        return fidelity.index_add_(0, self.eb, reg)
 
     def step(self, state, active):
         v, n, rho1, rho2, sharp = (state[k] for k in ("verts", "normals", "rho1", "rho2", "sharp"))
-        D = self._D(v)
+        D = self._jump(state["lengths"] if self.differentiable else state["lengths"].detach())
+        frame = FaceFrame.of(v, self.faces)
         t = self.t_step(D.apply(n), rho1, sharp)
-        n_new = self.n_step(D, t, rho1, rho2, face_normals(v, self.faces), n)
+        n_new = self.n_step(D, t, rho1, rho2, frame.normals(), n)
         z = rho2 - self.beta2[:, None] * n_new
-        v_new, step = self.v_step(v, z, state["step"], active)
-        nv_new = face_normals(v_new, self.faces)
-        D_rho = D if self.p0.rho1_lengths == "previous" else self._D(v_new)
+        v_new, step, frame = self.v_step(v, z, state["step"], active, frame)
+        nv_new = frame.normals()
+        lengths = edge_lengths(v_new, self.edges)
+        D_rho = D if self.p0.rho1_lengths == "previous" else self._jump(lengths)
         gap_t = t - D_rho.apply(n_new)
         gap_n = n_new - nv_new
         count = state["count"] + 1
@@ -258,19 +281,19 @@ class RestorationScheme(Scheme):
             source = nv_new if self.p0.refresh_from == "verts" else n_new
             sharp = torch.where(due[self.eb], self._sharp(source), sharp)
         return {"verts": v_new, "normals": n_new, "rho1": rho1 - self.beta1[:, None] * gap_t,
-                "rho2": rho2 - self.beta2[:, None] * gap_n, "sharp": sharp, "step": step, "count": count,
-                "res_t": item_norm(gap_t, self.eb, self.n_items), "res_n": item_norm(gap_n, self.fb, self.n_items)}
+                "rho2": rho2 - self.beta2[:, None] * gap_n, "sharp": sharp, "lengths": lengths, "step": step,
+                "count": count, "res_t": item_norm(gap_t, self.eb, self.n_items),
+                "res_n": self.face_segments.sum(rowdot(gap_n, gap_n)).sqrt(),
+                "energy": self._energy(v_new, nv_new, lengths, sharp)}
 
     def residuals(self, state, prev):
         """Relative change of the vertices per mesh (stop rule 2.30), in centred coordinates."""
         return relative_change(state["verts"], prev["verts"], self.vb, self.n_items)
 
     def energies(self, state):
-        """(B,) ``J`` of eq. 2.4 at the current vertices and mask (normalised units)."""
-        v = state["verts"]
-        pb = self.problem
-        return restoration_energy(v, pb.target, self.faces, self._D(v), pb.vertex_mask, state["sharp"], self.lam,
-                                  self.a, self.vb, self.eb, self.n_items)
+        """(B,) ``J`` of eq. 2.4 at the current vertices and mask (normalised units), computed in
+        the step from the quantities it already holds."""
+        return state["energy"]
 
 
 def gram_pattern(face_a: torch.Tensor, face_b: torch.Tensor, n_faces: int) -> Pattern:
