@@ -19,8 +19,13 @@ from torchsurf.restoration.energy import (
 )
 from torchsurf.restoration.params import RestorationParams, load_params
 from torchsurf.restoration.pipeline import denoise, restore
-from torchsurf.restoration.vstep import FaceFrame, SearchLine
+from torchsurf.restoration.vstep import FaceCorners, SearchLine
 from torchsurf.structures import Meshes, box, icosphere
+
+
+def cm(x):
+    """Coordinate-major (3, N) copy of per-row vectors (N, 3): the scheme's operand layout."""
+    return x.T.contiguous()
 
 
 def noisy(v, f, gamma, seed=0):
@@ -75,8 +80,8 @@ def test_jump_operator_matches_sparse_operator_and_adjoint(device):
     X = torch.randn(f.shape[0], 3, dtype=torch.float64).to(device)
     Y = torch.randn(ids.shape[0], 3, dtype=torch.float64).to(device)
     dense = normal_jump_operator(m).to_dense()[ids]
-    assert torch.allclose(D.apply(X), dense @ X, atol=1e-12)
-    assert torch.allclose(D.adjoint(Y), dense.T @ Y, atol=1e-12)
+    assert torch.allclose(D.apply(X.T.contiguous()).T, dense @ X, atol=1e-12)  # coordinate-major operands
+    assert torch.allclose(D.adjoint(Y.T.contiguous()).T, dense.T @ Y, atol=1e-12)
     assert torch.allclose(D.gram_diagonal(), (dense ** 2).sum(0), atol=1e-12)
 
 
@@ -87,7 +92,7 @@ def test_edge_willmore_energy_on_unit_icospheres(level, energy, device):
     v, f = m.verts_packed(), m.faces_packed()
     ids, fa, fb = interior_edges(m)
     D = jump_operator(v, m.topology.edges[ids], fa, fb, f.shape[0])
-    value = 0.5 * float(D.apply(face_normals(v, f)).pow(2).sum())
+    value = 0.5 * float(D.apply(face_normals(v, f).T.contiguous()).pow(2).sum())
     assert value == pytest.approx(energy, rel=1e-3)
     assert value / float(D.lengths.mean()) ** 2 == pytest.approx(7.33, abs=0.03)
 
@@ -131,15 +136,15 @@ def test_vstep_gradient_matches_closed_form_autograd_and_finite_differences(devi
     z = torch.randn(f.shape[0], 3, dtype=torch.float64)
     v, f, mask, z = v.to(device), f.to(device), mask.to(device), z.to(device)
     scheme = _scheme(v, f, mask=mask)
-    grad = scheme.vstep_gradient(v, z)
+    grad = scheme.vstep_gradient(cm(v), cm(z)).T
     ref = closed_form_gradient(v, f, z, 0.7, mask, scheme.problem.target)
     assert grad.device == v.device and torch.allclose(grad, ref, rtol=1e-10, atol=1e-10)
-    x = v.clone().requires_grad_(True)
-    (auto,) = torch.autograd.grad(scheme.vstep_energy(x, z).sum(), x)
-    assert torch.allclose(grad, auto, rtol=1e-10, atol=1e-12)
+    x = cm(v).requires_grad_(True)
+    (auto,) = torch.autograd.grad(scheme.vstep_energy(x, cm(z)).sum(), x)
+    assert torch.allclose(grad, auto.T, rtol=1e-10, atol=1e-12)
     direction = torch.randn_like(v)
     h = 1e-6
-    fd = (scheme.vstep_energy(v + h * direction, z) - scheme.vstep_energy(v - h * direction, z)) / (2 * h)
+    fd = (scheme.vstep_energy(cm(v + h * direction), cm(z)) - scheme.vstep_energy(cm(v - h * direction), cm(z))) / (2 * h)
     assert float(fd) == pytest.approx(float((grad * direction).sum()), rel=1e-6)
 
 
@@ -148,11 +153,11 @@ def test_vstep_gradient_is_zero_on_zero_area_faces_as_autograd():
     scheme = _scheme(v0, f)
     v = v0.clone()
     v[f[0, 1]] = v[f[0, 0]]  # face 0 (and its neighbour across that edge) collapse
-    z = torch.randn(f.shape[0], 3, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
-    x = v.clone().requires_grad_(True)
+    z = cm(torch.randn(f.shape[0], 3, dtype=torch.float64, generator=torch.Generator().manual_seed(2)))
+    x = cm(v).requires_grad_(True)
     (auto,) = torch.autograd.grad(scheme.vstep_energy(x, z).sum(), x)
-    assert torch.isfinite(scheme.vstep_gradient(v, z)).all()
-    assert torch.allclose(scheme.vstep_gradient(v, z), auto, rtol=1e-10, atol=1e-12)
+    assert torch.isfinite(scheme.vstep_gradient(cm(v), z)).all()
+    assert torch.allclose(scheme.vstep_gradient(cm(v), z), auto, rtol=1e-10, atol=1e-12)
 
 
 def test_search_line_polynomials_equal_the_trial_vertices_normals(device):
@@ -163,13 +168,18 @@ def test_search_line_polynomials_equal_the_trial_vertices_normals(device):
     v, f = (v + 0.05 * torch.randn(v.shape, generator=g, dtype=v.dtype)).to(device), f.to(device)
     z = torch.randn(f.shape[0], 3, generator=g, dtype=v.dtype).to(device)
     grad = torch.randn(v.shape, generator=g, dtype=v.dtype).to(device)
-    line = SearchLine.along(FaceFrame.of(v, f), grad, f, z)
-    for s in (0.0, 1e-3, 0.05, 0.7):
+    corners = FaceCorners(f, v.shape[0])
+    line = SearchLine.along(corners.frame(cm(v)), cm(grad), corners, cm(z))
+    steps = torch.tensor([0.0, 1e-3, 0.05, 0.7], dtype=v.dtype, device=device)
+    at_once = line.normal_term(steps[:, None].expand(-1, f.shape[0]))  # (K, F): all trials in one pass
+    for k, s in enumerate(steps.tolist()):
         trial = v - s * grad
-        assert torch.allclose(line.normal_term(s), rowdot(z, face_normals(trial, f)), rtol=1e-12, atol=1e-12)
+        expected = rowdot(z, face_normals(trial, f))
+        assert torch.allclose(line.normal_term(s), expected, rtol=1e-12, atol=1e-12)
+        assert torch.allclose(at_once[k], expected, rtol=1e-12, atol=1e-12)
         frame = line.frame_at(torch.full((f.shape[0],), s, dtype=v.dtype, device=device))
-        assert torch.allclose(frame.cross, FaceFrame.of(trial, f).cross, rtol=1e-12, atol=1e-12)
-        assert torch.allclose(frame.normals(), face_normals(trial, f), rtol=1e-12, atol=1e-12)
+        assert torch.allclose(frame.cross, corners.frame(cm(trial)).cross, rtol=1e-12, atol=1e-12)
+        assert torch.allclose(frame.normals.T, face_normals(trial, f), rtol=1e-12, atol=1e-12)
 
 
 def test_vstep_energy_gradcheck():
@@ -177,7 +187,7 @@ def test_vstep_energy_gradcheck():
     v = v + 0.02 * torch.randn(v.shape, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
     scheme = _scheme(v, f)
     z = torch.randn(f.shape[0], 3, dtype=torch.float64)
-    assert torch.autograd.gradcheck(lambda x: scheme.vstep_energy(x, z), (v.clone().requires_grad_(True),))
+    assert torch.autograd.gradcheck(lambda x: scheme.vstep_energy(x, cm(z)), (cm(v).requires_grad_(True),))
 
 
 def test_armijo_step_decreases_vstep_energy_per_mesh(device):
@@ -185,11 +195,11 @@ def test_armijo_step_decreases_vstep_energy_per_mesh(device):
     z = (-30 * face_normals(v, f)).to(device)
     v, f = noisy(v, f, 0.3).to(device), f.to(device)
     scheme = _scheme(v, f)
-    before = scheme.vstep_energy(v, z)
-    new, step, frame = scheme.v_step(v, z, torch.tensor([1e-2], dtype=torch.float64, device=device),
+    before = scheme.vstep_energy(cm(v), cm(z))
+    new, step, frame = scheme.v_step(cm(v), cm(z), torch.tensor([1e-2], dtype=torch.float64, device=device),
                                      torch.tensor([True], device=device))
-    assert float(scheme.vstep_energy(new, z)) < float(before) and float(step) > 0
-    assert torch.allclose(frame.normals(), face_normals(new, f), rtol=1e-12, atol=1e-12)
+    assert float(scheme.vstep_energy(new, cm(z))) < float(before) and float(step) > 0
+    assert torch.allclose(frame.normals.T, face_normals(new.T, f), rtol=1e-12, atol=1e-12)
 
 
 # ---- N-step --------------------------------------------------------------------------------
@@ -204,14 +214,14 @@ def test_n_step_cg_equals_direct_solve(device):
         scheme = RestorationScheme(Problem(m, v, torch.ones(v.shape[0], dtype=v.dtype, device=device),
                                            torch.full((m.topology.n_edges,), -1, device=device)), [p])
         state = scheme.init()
-        state["rho1"] = torch.randn(state["rho1"].shape, generator=torch.Generator().manual_seed(0),
-                                    dtype=v.dtype).to(device)
-        D = scheme._D(v)
-        t = scheme.t_step(D.apply(state["normals"]), state["rho1"], state["sharp"])
-        out[solver] = scheme.n_step(D, t, state["rho1"], state["rho2"], state["normals"], state["normals"])
+        rho1 = cm(torch.randn(state["rho1"].shape, generator=torch.Generator().manual_seed(0), dtype=v.dtype).to(device))
+        normals, rho2 = cm(state["normals"]), cm(state["rho2"])
+        D = scheme.jump.with_lengths(state["lengths"])
+        t = scheme.t_step(D.apply(normals), rho1, state["sharp"])
+        out[solver] = scheme.n_step(D, t, rho1, rho2, normals, normals)
     assert torch.allclose(out["cg"], out["direct"], atol=1e-9)
     assert out["cg"].device == v.device
-    assert torch.allclose(out["cg"].norm(dim=1), torch.ones(f.shape[0], dtype=torch.float64, device=device))
+    assert torch.allclose(out["cg"].norm(dim=0), torch.ones(f.shape[0], dtype=torch.float64, device=device))
 
 
 # ---- whole runs -----------------------------------------------------------------------------

@@ -16,7 +16,7 @@ import torch
 
 from ..errors import InputError, NonFiniteError, SolverError, format_indices
 from .segments import Segments
-from .sparse import SparseMatrix, check_dense, check_finite
+from .sparse import SparseMatrix, check_dense, check_finite, csr_mm
 
 Operator = Callable[[torch.Tensor], torch.Tensor]
 
@@ -73,7 +73,8 @@ def _operator(A) -> tuple[Operator, SparseMatrix | None]:
     if isinstance(A, SparseMatrix):
         if A.shape[0] != A.shape[1]:
             raise InputError(f"A must be square, got shape {tuple(A.shape)}")
-        return A.matmul, A
+        csr = A.csr
+        return lambda X: csr_mm(csr, X), A  # the solvers' operands are detached: no autograd node
     if isinstance(A, torch.Tensor):
         raise InputError(f"A must be a sparse matrix, a SparseMatrix or a callable, got a "
                          f"{A.layout} tensor (wrap a dense matrix as lambda X: A @ X)")

@@ -38,16 +38,21 @@ class Segments:
             raise InputError("the item map is not sorted: its rows are not contiguous per item")
         return cls(torch.bincount(index, minlength=n_items))
 
-    def sum(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, ...) per-item sums of ``x`` (N, ...)."""
-        if x.shape[0] != self.n_rows:
-            raise InputError(f"Segments.sum: {x.shape[0]} rows, expected {self.n_rows}")
+    def sum(self, x: torch.Tensor, dim: int = 0) -> torch.Tensor:
+        """Per-item sums of ``x`` over its rows along ``dim`` (of size N), which becomes B."""
+        if x.shape[dim] != self.n_rows:
+            raise InputError(f"Segments.sum: {x.shape[dim]} rows along dim {dim}, expected {self.n_rows}")
         if self.n_items == 1:
-            return x.sum(0, keepdim=True)
-        return torch.segment_reduce(x, "sum", lengths=self.lengths, axis=0)
+            return x.sum(dim, keepdim=True)
+        dim = dim % x.dim()
+        lengths = self.lengths.expand(*x.shape[:dim], self.n_items).contiguous()  # one row per leading index
+        return torch.segment_reduce(x, "sum", lengths=lengths, axis=dim)
 
-    def expand(self, s: torch.Tensor) -> torch.Tensor:
-        """(N, ...) rows carrying their item's value of ``s`` (B, ...); a view for one item."""
+    def expand(self, s: torch.Tensor, dim: int = 0) -> torch.Tensor:
+        """Rows carrying their item's value of ``s``, whose ``dim`` (of size B) becomes N; a
+        view for one item."""
         if self.n_items == 1:
-            return s.expand(self.n_rows, *s.shape[1:])
-        return torch.repeat_interleave(s, self.lengths, dim=0, output_size=self.n_rows)
+            shape = list(s.shape)
+            shape[dim] = self.n_rows
+            return s.expand(shape)
+        return torch.repeat_interleave(s, self.lengths, dim=dim, output_size=self.n_rows)

@@ -90,7 +90,7 @@ def edge_dot(U: torch.Tensor, V: torch.Tensor, row: torch.Tensor, col: torch.Ten
     return (U.contiguous().index_select(0, row) * V.contiguous().index_select(0, col)) @ ones
 
 
-def _csr_mm(csr: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
+def csr_mm(csr: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
     """csr @ X for X (n,) or (n, k), through the fastest torch kernel for X's layout."""
     if X.dim() == 1 or X.stride(0) != 1 or X.device.type != "cpu":
         return csr @ X.contiguous()  # mm on column-major X is ~2.5x slower than on row-major
@@ -109,7 +109,7 @@ class _SpMM(torch.autograd.Function):
     def forward(ctx, values, X, pattern):
         ctx.save_for_backward(values, X)
         ctx.pattern = pattern
-        return _csr_mm(pattern.csr(values), X)
+        return csr_mm(pattern.csr(values), X)
 
     @staticmethod
     def backward(ctx, G):
@@ -156,7 +156,7 @@ class _Matmul(torch.autograd.Function):
     @staticmethod
     def forward(ctx, matrix, X):
         ctx.matrix = matrix
-        return _csr_mm(matrix._csr, X)
+        return csr_mm(matrix._csr, X)
 
     @staticmethod
     def backward(ctx, G):
@@ -195,6 +195,11 @@ class SparseMatrix:
     @property
     def shape(self) -> torch.Size:
         return self._csr.shape
+
+    @property
+    def csr(self) -> torch.Tensor:
+        """The ``torch.sparse_csr_tensor`` (int32 indices where they fit)."""
+        return self._csr
 
     @property
     def dtype(self) -> torch.dtype:

@@ -1,19 +1,23 @@
 """Terms of the restoration energy (thesis eq. 2.4) and their proximal maps.
 
 The normal-jump operator ``D`` (E_int, F) is applied matrix-free on the interior edges: for an
-edge with faces ``a < b``, ``(D X)_e = l_e (X_a - X_b)``. All functions are batched over a
-packed mesh batch; per-mesh parameters arrive already gathered to edges or faces.
+edge with faces ``a < b``, ``(D X)_e = l_e (X_a - X_b)``. Face and edge vectors are
+coordinate-major, ``(3, F)`` and ``(3, E_int)`` (see :mod:`torchsurf.restoration.vstep`). All
+functions are batched over a packed mesh batch; per-mesh parameters arrive already gathered to
+edges or faces.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 
-from ..ops.geometry import edge_lengths, face_normals, gather_rows, rowdot
+from ..linalg.segments import Segments
+from ..ops.geometry import edge_lengths, gather_rows, rowdot
 from ..structures.meshes import Meshes
+from .vstep import Gather, dot
 
 
 @dataclass(frozen=True)
@@ -24,22 +28,29 @@ class JumpOperator:
         face_a, face_b: (E_int,) long, the two faces of each interior edge (``a < b``).
         lengths: (E_int,) edge lengths ``l_e`` (constants of the V-step, whose ``J_V`` has no ``D``).
         n_faces: total faces F of the batch.
+        gather_a, gather_b: the :class:`~torchsurf.restoration.vstep.Gather` of each side.
     """
 
     face_a: torch.Tensor
     face_b: torch.Tensor
     lengths: torch.Tensor
     n_faces: int
+    gather_a: Gather
+    gather_b: Gather
+
+    def with_lengths(self, lengths: torch.Tensor) -> JumpOperator:
+        """The same edges with other lengths (E_int,)."""
+        return replace(self, lengths=lengths)
 
     def apply(self, X: torch.Tensor) -> torch.Tensor:
-        """(E_int, k) ``D X`` for face data X (F, k)."""
-        return self.lengths[:, None] * (gather_rows(X, self.face_a) - gather_rows(X, self.face_b))
+        """(3, E_int) ``D X`` for face data X (3, F)."""
+        return self.lengths * (self.gather_a(X) - self.gather_b(X))
 
     def adjoint(self, Y: torch.Tensor) -> torch.Tensor:
-        """(F, k) ``Dᵀ Y`` for edge data Y (E_int, k)."""
-        w = self.lengths[:, None] * Y
-        out = Y.new_zeros(self.n_faces, Y.shape[1])
-        return out.index_add_(0, self.face_a, w).index_add_(0, self.face_b, -w)
+        """(3, F) ``Dᵀ Y`` for edge data Y (3, E_int)."""
+        w = self.lengths * Y
+        out = Y.new_zeros(3, self.n_faces)
+        return out.index_add_(1, self.face_a, w).index_add_(1, self.face_b, -w)
 
     def gram_diagonal(self) -> torch.Tensor:
         """(F,) diagonal of ``DᵀD``: the sum of ``l_e²`` over the interior edges of each face."""
@@ -64,7 +75,8 @@ def jump_operator(verts: torch.Tensor, edges: torch.Tensor, face_a: torch.Tensor
 
     The lengths keep ``verts``' autograd graph; pass ``verts.detach()`` to freeze them.
     """
-    return JumpOperator(face_a, face_b, edge_lengths(verts, edges), n_faces)
+    return JumpOperator(face_a, face_b, edge_lengths(verts, edges), n_faces, Gather(face_a, n_faces),
+                        Gather(face_b, n_faces))
 
 
 def mc_penalty(t: torch.Tensor, a: torch.Tensor | float) -> torch.Tensor:
@@ -72,6 +84,14 @@ def mc_penalty(t: torch.Tensor, a: torch.Tensor | float) -> torch.Tensor:
     ``-a/2 t² + sqrt(2a) t`` below ``sqrt(2/a)``, then the plateau 1."""
     a = torch.as_tensor(a, dtype=t.dtype, device=t.device)
     return torch.where(t < torch.sqrt(2 / a), -0.5 * a * t * t + torch.sqrt(2 * a) * t, torch.ones_like(t))
+
+
+def firm_threshold_scale(norm: torch.Tensor, alpha: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+    """(E,) factor taking each point ``r`` of norm ``norm`` (E,) to :func:`firm_threshold` ``(r)``."""
+    nu = alpha / (alpha - a)
+    zeta = torch.sqrt(2 * a) / (alpha - a)
+    scale = (nu - zeta / norm.clamp(min=torch.finfo(norm.dtype).tiny)).clamp(0, 1)
+    return torch.where(norm > 0, scale, 0.0)
 
 
 def firm_threshold(r: torch.Tensor, alpha: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
@@ -86,11 +106,7 @@ def firm_threshold(r: torch.Tensor, alpha: torch.Tensor, a: torch.Tensor) -> tor
     Returns:
         (E, 3).
     """
-    norm = r.norm(dim=1)
-    nu = alpha / (alpha - a)
-    zeta = torch.sqrt(2 * a) / (alpha - a)
-    scale = (nu - zeta / norm.clamp(min=torch.finfo(r.dtype).tiny)).clamp(0, 1)
-    return torch.where(norm > 0, scale, 0.0)[:, None] * r
+    return firm_threshold_scale(r.norm(dim=1), alpha, a)[:, None] * r
 
 
 def sharp_edge_mask(normals: torch.Tensor, face_a: torch.Tensor, face_b: torch.Tensor,
@@ -101,21 +117,21 @@ def sharp_edge_mask(normals: torch.Tensor, face_a: torch.Tensor, face_b: torch.T
     return torch.acos(cos) > torch.as_tensor(threshold_deg, dtype=cos.dtype, device=cos.device) * (math.pi / 180)
 
 
-def restoration_energy(verts: torch.Tensor, target: torch.Tensor, faces: torch.Tensor, D: JumpOperator,
-                       vertex_mask: torch.Tensor, edge_mask: torch.Tensor, lam: torch.Tensor, a: torch.Tensor,
-                       vertex_batch: torch.Tensor, edge_batch: torch.Tensor, n_meshes: int) -> torch.Tensor:
-    """Per-mesh energy ``J`` of thesis eq. 2.4 (B,), with ``D``'s lengths from ``verts``:
+def restoration_energy(verts: torch.Tensor, target: torch.Tensor, normals: torch.Tensor, D: JumpOperator,
+                       vertex_weight: torch.Tensor, edge_mask: torch.Tensor, a: torch.Tensor,
+                       vertex_segments: Segments, edge_segments: Segments) -> torch.Tensor:
+    """Per-mesh energy ``J`` of thesis eq. 2.4 (B,):
 
     ``lam/2 sum_i M_V,i |v_i - v0_i|² + sum_e [M_E,e phi(|(DN)_e|; a) + (1 - M_E,e) |(DN)_e|²]``.
 
     Args:
-        verts, target: (V, 3); faces: (F, 3); vertex_mask: (V,) fidelity mask ``M_V``;
-        edge_mask: (E_int,) bool ``M_E``; lam: (V,) per vertex; a: (E_int,) per edge;
-        vertex_batch (V,), edge_batch (E_int,): mesh of each vertex / interior edge.
+        verts, target: (3, V); normals: (3, F) the face normals ``N(V)``; D: with the edge
+        lengths of ``verts``; vertex_weight: (V,) ``lam M_V``; edge_mask: (E_int,) bool ``M_E``;
+        a: (E_int,) per edge; vertex_segments, edge_segments: the meshes' rows.
     """
     d = verts - target
-    fidelity = 0.5 * lam * vertex_mask * rowdot(d, d)
-    jump = D.apply(face_normals(verts, faces)).norm(dim=1)
-    reg = torch.where(edge_mask, mc_penalty(jump, a), jump ** 2)
-    out = verts.new_zeros(n_meshes).index_add_(0, vertex_batch, fidelity)
-    return out.index_add_(0, edge_batch, reg)
+    fidelity = vertex_segments.sum(0.5 * vertex_weight * dot(d, d))
+    jump = D.apply(normals)
+    sq = dot(jump, jump)
+    reg = torch.where(edge_mask, mc_penalty(sq.clamp(min=0).sqrt(), a), sq)
+    return fidelity + edge_segments.sum(reg)
