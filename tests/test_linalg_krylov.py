@@ -233,3 +233,14 @@ def test_grouped_cg_equals_separate_block_solves(device):
     assert np.allclose(out.solution.cpu().numpy(), ref, rtol=1e-7, atol=1e-7 * np.abs(ref).max())
     with pytest.raises(InputError, match="groups must be"):
         cg(from_scipy(S, device=device), B, groups=groups[:-1])
+
+
+@pytest.mark.parametrize("solver", [cg, bicgstab])
+def test_initial_guess_is_not_modified(solver, device):
+    """The iterate lives in its own buffer: a warm start handed in (e.g. a scheme's state) stays."""
+    A = from_scipy(grid_laplacian(), device=device)
+    B = rhs(A.shape[0], 3, device=device)
+    for x0 in (torch.zeros_like(B), torch.zeros(3, B.shape[0], dtype=B.dtype, device=device).t()):
+        kept = x0.clone()
+        res = solver(A, B, x0=x0)
+        assert torch.equal(x0, kept) and float(res.solution.abs().max()) > 0

@@ -44,7 +44,7 @@ def _dot(U: torch.Tensor, V: torch.Tensor) -> torch.Tensor:
 
 
 def _norm(U: torch.Tensor) -> torch.Tensor:
-    return torch.linalg.vector_norm(U, dim=0)
+    return _dot(U, U).sqrt()  # vector_norm is ~10x slower on column-major blocks
 
 
 def _work(T: torch.Tensor) -> torch.Tensor:
