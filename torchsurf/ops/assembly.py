@@ -75,25 +75,27 @@ def vertex_pattern(topo: Topology) -> Pattern:
         n, dev = topo.n_verts, topo.device
         lo, hi = topo.edges[:, 0], topo.edges[:, 1]
         n_edges = lo.numel()
-        ar_e = torch.arange(n_edges, device=dev)
-        ar_v = torch.arange(n, device=dev)
+        nnz = n + 2 * n_edges
         n_up = torch.bincount(lo, minlength=n)
         n_lo = torch.bincount(hi, minlength=n)
         row_start = torch.cumsum(n_up + n_lo + 1, 0) - (n_up + n_lo + 1)
-        up_start = torch.cumsum(n_up, 0) - n_up
-        pos_up = row_start[lo] + n_lo[lo] + 1 + (ar_e - up_start[lo])
+        rows = torch.zeros(nnz, dtype=torch.long, device=dev)
+        rows.index_fill_(0, row_start[1:], 1)
+        rows = torch.cumsum(rows, 0)
+        cols = torch.empty(nnz, dtype=torch.long, device=dev)
+        perm = torch.empty_like(cols)
+        ar_e = torch.arange(n_edges, device=dev)
+        ar_v = torch.arange(n, device=dev)
+        # every write below runs through ascending positions (cache-friendly): the upper entries
+        # in edge order, the lower ones in order of their row, then the diagonal
+        pos_up = ar_e + (row_start + n_lo + 1 - (torch.cumsum(n_up, 0) - n_up)).index_select(0, lo)
         by_hi = torch.argsort(hi, stable=True)  # lower entries of row hi, ordered by lo
-        rank_lo = torch.empty_like(ar_e)
-        rank_lo[by_hi] = ar_e - (torch.cumsum(n_lo, 0) - n_lo)[hi[by_hi]]
-        pos_lo = row_start[hi] + rank_lo
+        pos_lo = ar_e + (row_start - (torch.cumsum(n_lo, 0) - n_lo)).index_select(0, hi.index_select(0, by_hi))
         pos_diag = row_start + n_lo
-        nnz = n + 2 * n_edges
-        rows = torch.empty(nnz, dtype=torch.long, device=dev)
-        cols = torch.empty_like(rows)
-        perm = torch.empty_like(rows)
-        for pos, r, c, src in ((pos_diag, ar_v, ar_v, ar_v), (pos_up, lo, hi, n + 2 * ar_e),
-                               (pos_lo, hi, lo, n + 2 * ar_e + 1)):
-            rows[pos], cols[pos], perm[pos] = r, c, src
+        for pos, c, src in ((pos_up, hi, n + 2 * ar_e), (pos_lo, lo.index_select(0, by_hi), n + 2 * by_hi + 1),
+                            (pos_diag, ar_v, ar_v)):
+            cols.index_copy_(0, pos, c)
+            perm.index_copy_(0, pos, src)
         return Pattern(SparsityPattern(torch.stack([rows, cols]), (n, n)), perm)
 
     return _cached(topo, "vertex_pattern", make)

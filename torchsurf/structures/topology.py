@@ -1,15 +1,16 @@
 """Combinatorial topology of a packed triangle-mesh batch.
 
 Everything here depends on the faces only, is computed once with vectorised torch ops on the
-faces' device, and is cached by :class:`Topology`; two set-up steps go through the host, once
-per topology: the connected components (scipy) and the walk along the boundary loops. Indices
-are *packed* (global over the batch): mesh ``b`` owns vertices ``vertex_ptr[b]:vertex_ptr[b+1]``,
-so every per-element array below is automatically grouped by mesh and every operator built from
-it is block-diagonal.
+faces' device (no Python loop over faces, edges or vertices), and is cached by
+:class:`Topology`; the connected components are labelled on the host by scipy, once per
+topology. Indices are *packed* (global over the batch): mesh ``b`` owns vertices
+``vertex_ptr[b]:vertex_ptr[b+1]``, so every per-element array below is automatically grouped by
+mesh and every operator built from it is block-diagonal.
 
 Conventions:
-    * corner ``c`` of face ``f`` is ``faces[f, c]``; the edge *opposite* corner ``c`` joins
-      ``faces[f, c+1]`` and ``faces[f, c+2]`` (indices mod 3);
+    * corner ``c`` of face ``f`` is ``faces[f, c]``, flat corner index ``3 f + c``; the edge
+      *opposite* corner ``c`` joins ``faces[f, c+1]`` and ``faces[f, c+2]`` (indices mod 3) and
+      runs ``faces[f, c+1] -> faces[f, c+2]`` in that face;
     * ``edges`` are unique undirected ``(i, j)`` with ``i < j``, sorted lexicographically;
     * half-edge slot ``2e`` is ``edges[e,0] -> edges[e,1]``, slot ``2e+1`` the reverse.
 """
@@ -21,6 +22,12 @@ from functools import cached_property
 import numpy as np
 import torch
 
+from ..errors import MeshError, format_indices
+
+#: Fans with more corners than this are checked by pointer doubling instead of a walk, so a
+#: vertex of huge valence costs log(valence) vectorised steps, not valence steps.
+WALK_MAX_CORNERS = 32
+
 
 def next_corner(x: torch.Tensor) -> torch.Tensor:
     """``x[:, (c + 1) % 3]`` for per-corner data ``x`` (F, 3, ...): a roll on ``x``'s device
@@ -31,6 +38,21 @@ def next_corner(x: torch.Tensor) -> torch.Tensor:
 def prev_corner(x: torch.Tensor) -> torch.Tensor:
     """``x[:, (c + 2) % 3]`` for per-corner data ``x`` (F, 3, ...)."""
     return x.roll(1, 1)
+
+
+def _other_corners(k: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Flat corner indices ``3f + (c+1)%3`` and ``3f + (c+2)%3`` of flat corners ``k = 3f + c``."""
+    c = k - (k // 3) * 3  # integer % is several times slower than // on the CPU
+    return (c == 2).long().mul_(-3).add_(k).add_(1), (c == 0).long().mul_(3).add_(k).sub_(1)
+
+
+def _doubling_min(key: torch.Tensor, succ: torch.Tensor, steps: int) -> torch.Tensor:
+    """Min of ``key`` over the next ``2**steps`` elements of each chain of ``succ`` (a chain's
+    end points to itself): the chain minimum once ``2**steps`` covers the longest chain."""
+    for _ in range(steps):
+        key = torch.minimum(key, key.index_select(0, succ))
+        succ = succ.index_select(0, succ)
+    return key
 
 
 class Topology:
@@ -56,21 +78,22 @@ class Topology:
     @cached_property
     def _edge_unique(self):
         """One stable sort of the 3F corner-edge keys gives edges, inverse, counts and the
-        corner order grouped by edge (lower face first), from which ``edge_faces`` follows."""
+        corners grouped by edge (``order``, lower face first; edge ``e``'s run starts at
+        ``start[e]``)."""
         f = self.faces
-        i = next_corner(f)  # (F,3): ends of the edge opposite corner c
-        j = prev_corner(f)
-        key = (torch.minimum(i, j) * self.n_verts + torch.maximum(i, j)).reshape(-1)
+        n = self.n_verts
+        i, j = next_corner(f), prev_corner(f)  # (F,3): ends of the edge opposite corner c
+        key = torch.minimum(i, j).mul_(n).add_(torch.maximum(i, j)).reshape(-1)
         sorted_key, order = torch.sort(key, stable=True)
+        del i, j, key
         first = torch.ones_like(sorted_key, dtype=torch.bool)
-        first[1:] = sorted_key[1:] != sorted_key[:-1]
-        edge_of_sorted = torch.cumsum(first, 0) - 1
-        inverse = torch.empty_like(edge_of_sorted)
-        inverse[order] = edge_of_sorted
-        uniq = sorted_key[first]
+        torch.ne(sorted_key[1:], sorted_key[:-1], out=first[1:])
+        inverse = torch.empty_like(order).scatter_(0, order, torch.cumsum(first, 0).sub_(1))
         start = torch.nonzero(first).reshape(-1)
-        counts = torch.diff(start, append=start.new_tensor([key.numel()]))
-        edges = torch.stack([uniq // self.n_verts, uniq % self.n_verts], dim=1)
+        uniq = sorted_key.index_select(0, start)
+        counts = torch.diff(start, append=start.new_tensor([sorted_key.numel()]))
+        lo = uniq // n
+        edges = torch.stack([lo, uniq.sub_(lo * n)], dim=1)
         return edges, inverse.reshape(-1, 3), counts, order, start
 
     @cached_property
@@ -93,17 +116,35 @@ class Topology:
         return self._edge_unique[2]
 
     @cached_property
+    def edge_corner_pairs(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The edges with at least two faces and, per such edge, the flat corners ``3f + c``
+        opposite it in its two lowest faces.
+
+        Returns:
+            edge: (E2,) long edge indices, ascending; first, second: (E2,) long flat corners
+            (face of ``first`` < face of ``second``); same: (E2,) bool, the two faces run the
+            edge in the same direction (their orientations disagree).
+        """
+        _, _, counts, order, start = self._edge_unique
+        edge = torch.nonzero(counts >= 2).reshape(-1)
+        s = start.index_select(0, edge)
+        first, second = order.index_select(0, s), order.index_select(0, s + 1)
+        flat = self.faces.reshape(-1)
+        # the edge opposite corner c runs from faces[f, c+1]: compare those starts
+        same = flat.index_select(0, _other_corners(first)[0]) == flat.index_select(0, _other_corners(second)[0])
+        return edge, first, second, same
+
+    @cached_property
     def edge_faces(self) -> torch.Tensor:
         """(E, 2) long: incident faces, lower face index first, ``-1`` where absent.
 
         Only the first two incidences are kept; non-manifold edges are rejected by validation.
         """
-        _, _, counts, order, start = self._edge_unique
-        face_of = order // 3
+        _, _, _, order, start = self._edge_unique
+        edge, _, second, _ = self.edge_corner_pairs
         out = torch.full((self.n_edges, 2), -1, dtype=torch.long, device=self.device)
-        out[:, 0] = face_of[start]
-        two = counts >= 2
-        out[two, 1] = face_of[start[two] + 1]
+        out[:, 0] = order.index_select(0, start) // 3
+        out[:, 1].index_copy_(0, edge, second // 3)
         return out
 
     @cached_property
@@ -122,8 +163,7 @@ class Topology:
     def is_boundary_vertex(self) -> torch.Tensor:
         """(V,) bool: vertex on at least one boundary edge."""
         out = torch.zeros(self.n_verts, dtype=torch.bool, device=self.device)
-        out[self.edges[self.is_boundary_edge].reshape(-1)] = True
-        return out
+        return out.index_fill_(0, self.edges[self.is_boundary_edge].reshape(-1), True)
 
     @cached_property
     def halfedge_slot(self) -> torch.Tensor:
@@ -131,8 +171,8 @@ class Topology:
 
         That half-edge is opposite corner ``c+2``; see the module conventions.
         """
-        e = prev_corner(self.face_edges)  # edge opposite corner c+2 = (c, c+1)
-        return 2 * e + (self.faces != self.edges[e, 0]).long()
+        # edge opposite corner c+2 = (c, c+1); slot 2e+1 when it runs from the larger vertex
+        return 2 * prev_corner(self.face_edges) + (self.faces > next_corner(self.faces)).long()
 
     # ---- vertices ------------------------------------------------------------------------
     @cached_property
@@ -144,24 +184,133 @@ class Topology:
     def is_referenced(self) -> torch.Tensor:
         """(V,) bool: vertex used by at least one face."""
         out = torch.zeros(self.n_verts, dtype=torch.bool, device=self.device)
-        out[self.faces.reshape(-1)] = True
-        return out
+        return out.index_fill_(0, self.faces.reshape(-1), True)
 
     @cached_property
     def components(self) -> torch.Tensor:
         """(V,) long: connected-component label (global over the batch, ordered by mesh); labelled
         on the host by scipy's ``connected_components`` and returned on the faces' device."""
-        from scipy.sparse import coo_matrix
+        from scipy.sparse import csr_matrix
         from scipy.sparse.csgraph import connected_components
 
         e = self.edges.cpu().numpy()
-        g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(self.n_verts,) * 2)
+        # the sorted edges are already the CSR of the upper triangle; undirected labelling
+        # reads it both ways
+        indptr = np.zeros(self.n_verts + 1, dtype=np.int64)
+        np.cumsum(np.bincount(e[:, 0], minlength=self.n_verts), out=indptr[1:])
+        g = csr_matrix((np.ones(len(e), dtype=np.int8), e[:, 1], indptr), shape=(self.n_verts,) * 2)
         _, labels = connected_components(g, directed=False)
         return torch.as_tensor(labels, dtype=torch.long, device=self.device)
 
     @cached_property
     def n_components(self) -> int:
         return int(self.components.max()) + 1 if self.n_verts else 0
+
+    # ---- fans (orientation-free) ---------------------------------------------------------
+    def _dart_successors(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Successor of every dart, the step of an orientation-free walk around a vertex.
+
+        Dart ``2q + t`` leaves the corner at endpoint ``t`` (0: ``faces[f, d+1]``, 1:
+        ``faces[f, d+2]``) of the edge opposite flat corner ``q = 3f + d``, crossing that edge.
+        Its successor stands at the same vertex in the face across (the edge's two lowest faces
+        are paired, as in :attr:`edge_faces`) and leaves through that face's other edge at the
+        vertex; a dart crossing a boundary edge, or a third face of a non-manifold edge, has
+        no successor and points to itself. The darts of a vertex thus form one chain or cycle
+        per fan, walked in either direction.
+
+        Returns:
+            succ: (6F,) long; paired: (3F,) bool, the edge opposite the corner has a face across.
+        """
+        nc = self.faces.numel()
+        _, first, second, same = self.edge_corner_pairs
+        dtype = torch.int32 if 2 * nc < 2**31 else torch.long  # half the memory traffic
+        succ = torch.arange(2 * nc, dtype=dtype, device=self.device)
+        same = same.to(dtype)
+        for q, p in ((first, second), (second, first)):
+            p_next, p_prev = _other_corners(p)
+            # endpoint 0 of q is endpoint 0 of p when both faces run the edge the same way; the
+            # vertex at endpoint 0 in p leaves through the edge opposite p+2 (endpoint 1 there),
+            # at endpoint 1 through the edge opposite p+1 (endpoint 0 there)
+            at0, at1 = (2 * p_prev + 1).to(dtype), (2 * p_next).to(dtype)
+            flip = same * (at0 - at1)  # selects by arithmetic: torch.where is slow on the CPU
+            succ.index_copy_(0, 2 * q, at1 + flip)
+            succ.index_copy_(0, 2 * q + 1, at0 - flip)
+        paired = torch.zeros(nc, dtype=torch.bool, device=self.device)
+        paired.index_fill_(0, first, True).index_fill_(0, second, True)
+        return succ, paired
+
+    @cached_property
+    def non_manifold_vertices(self) -> torch.Tensor:
+        """(k,) long, ascending: vertices whose faces form more than one fan (bow-ties, touching
+        cones).
+
+        Orientation-free: corners at a vertex are linked across every shared edge (its two
+        lowest faces) and a vertex is manifold when its corners form one linked group. Each
+        vertex walks its darts from one corner (a fan's end where it has one); fans with more
+        than :data:`WALK_MAX_CORNERS` corners are counted by pointer doubling instead.
+        """
+        f = self.faces
+        dev, n = self.device, self.n_verts
+        succ, paired = self._dart_successors()
+        corner_vertex = f.reshape(-1)
+        corners_at = torch.bincount(corner_vertex, minlength=n)
+        start = torch.zeros(n, dtype=torch.long, device=dev)
+        start.index_copy_(0, corner_vertex, torch.arange(f.numel(), device=dev))
+        # prefer a fan's end: a corner beside an edge with no face across
+        q = torch.nonzero(~paired).reshape(-1)
+        ends = torch.cat(_other_corners(q))
+        start.index_copy_(0, corner_vertex.index_select(0, ends), ends)
+        walk = torch.nonzero((corners_at > 0) & (corners_at <= WALK_MAX_CORNERS)).reshape(-1)
+        k = start.index_select(0, walk)
+        k_next, k_prev = _other_corners(k)
+        # the darts at corner k cross the edges opposite k+1 (endpoint 1 there) and k+2
+        # (endpoint 0); from an end, walk away from it, so the walk covers the corner's fan
+        open_a = (~paired.index_select(0, k_next)).long()
+        s = (2 * k_next + 1 + open_a * (2 * k_prev - 2 * k_next - 1)).to(succ.dtype)
+        size = torch.ones_like(walk)  # corners met so far on the start's fan
+        x, live = s, None  # live: positions in walk still walking (None: all)
+        for _ in range(WALK_MAX_CORNERS):
+            y = succ.index_select(0, x)
+            moving = (y != x) & (y != s)  # neither a fan's end nor back at the start
+            if live is None:
+                size += moving
+                x = x + moving * (y - x)  # walkers that stopped stay put
+                if int(moving.sum()) * 2 < moving.numel():  # most have stopped: compact
+                    live = torch.nonzero(moving).reshape(-1)
+                    x, s = x.index_select(0, live), s.index_select(0, live)
+            else:
+                size.index_add_(0, live, moving.long())
+                keep = torch.nonzero(moving).reshape(-1)
+                live, x, s = live.index_select(0, keep), y.index_select(0, keep), s.index_select(0, keep)
+            if not x.numel():
+                break
+        bad = torch.zeros(n, dtype=torch.bool, device=dev)
+        bad.index_copy_(0, walk, size < corners_at.index_select(0, walk))
+        big = corners_at > WALK_MAX_CORNERS
+        if bool(big.any()):
+            bad |= self._fans_by_doubling(succ, big, corners_at) > 1
+        return torch.nonzero(bad).reshape(-1)
+
+    def _fans_by_doubling(self, succ: torch.Tensor, big: torch.Tensor, corners_at: torch.Tensor) -> torch.Tensor:
+        """(V,) long: number of fans at each vertex of the mask ``big`` (0 elsewhere), by
+        pointer doubling over the darts of those vertices only (a chain never leaves its vertex)."""
+        f = self.faces
+        n, dev = self.n_verts, self.device
+        dart_vertex = torch.stack([next_corner(f).reshape(-1), prev_corner(f).reshape(-1)], 1).reshape(-1)
+        sel = torch.nonzero(big.index_select(0, dart_vertex)).reshape(-1)
+        local = torch.full(succ.shape, -1, dtype=torch.long, device=dev)
+        local.index_copy_(0, sel, torch.arange(sel.numel(), device=dev))
+        q_next, q_prev = _other_corners(sel // 2)
+        corner = torch.where(sel % 2 == 0, q_next, q_prev)  # the corner each dart leaves
+        steps = int(corners_at[big].max()).bit_length()  # 2**steps > the longest chain
+        label = _doubling_min(corner, local.index_select(0, succ.index_select(0, sel)), steps)
+        # a corner's fan: the two chains leaving it (each covers one side of an open fan)
+        k = corner[sel % 2 == 0]  # every corner of the subset once
+        c_next, c_prev = _other_corners(k)
+        lab = torch.minimum(label.index_select(0, local.index_select(0, 2 * c_next + 1)),
+                            label.index_select(0, local.index_select(0, 2 * c_prev)))
+        roots = k[lab == k]
+        return torch.bincount(f.reshape(-1).index_select(0, roots), minlength=n)
 
     # ---- one-rings -----------------------------------------------------------------------
     @cached_property
@@ -210,33 +359,6 @@ class Topology:
         return vi, vj, vk, dist, corners_at, open_vertex
 
     @cached_property
-    def non_manifold_vertices(self) -> torch.Tensor:
-        """(k,) long: vertices whose faces form more than one fan (bow-ties, touching cones).
-
-        Orientation-free: corners at a vertex are linked across every shared interior edge and
-        the linked groups are counted by min-label propagation.
-        """
-        f, ef, e = self.faces, self.edge_faces, self.edges
-        inner = ef[:, 1] >= 0
-        fa, fb, ends = ef[inner, 0], ef[inner, 1], e[inner]
-        links = []
-        for end in (ends[:, 0], ends[:, 1]):
-            ca = 3 * fa + (f[fa] == end[:, None]).long().argmax(1)
-            cb = 3 * fb + (f[fb] == end[:, None]).long().argmax(1)
-            links.append(torch.stack([ca, cb]))
-        src, dst = torch.cat(links, 1)
-        src, dst = torch.cat([src, dst]), torch.cat([dst, src])
-        label = torch.arange(f.numel(), device=self.device)
-        while True:
-            new = label.scatter_reduce(0, dst, label[src], reduce="amin")
-            if torch.equal(new, label):
-                break
-            label = new
-        roots = label == torch.arange(f.numel(), device=self.device)
-        fans = torch.bincount(f.reshape(-1)[roots], minlength=self.n_verts)
-        return torch.nonzero(fans > 1).reshape(-1)
-
-    @cached_property
     def one_rings(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Vertex one-rings in cyclic (counter-clockwise) order, as CSR.
 
@@ -266,23 +388,60 @@ class Topology:
         """Boundary loops as ordered vertex-index tensors, each following the face orientation
         (the mesh lies to the left when walking the loop on an outward-oriented surface).
 
-        Loops are listed by mesh, then by their smallest vertex. Valid for manifold meshes. The
-        walk runs on the host; the loops are on the faces' device.
+        Loops are listed by mesh, then by their smallest vertex, and start there. Where the
+        orientation is inconsistent the loop leaves its first vertex along the face of its first
+        edge, or towards the smaller neighbour if that does not decide. Vectorised: the loops
+        are the cycles of the walk along boundary edges, ordered by pointer doubling.
+
+        Raises:
+            MeshError: a vertex where more than two boundary edges meet (non-manifold; loops are
+                undefined there).
         """
-        f = self.faces
-        slot = self.halfedge_slot.reshape(-1)
-        boundary = self.is_boundary_edge[slot // 2]
-        origin = f.reshape(-1)[boundary].cpu().numpy()
-        target = next_corner(f).reshape(-1)[boundary].cpu().numpy()
-        nxt = dict(zip(origin.tolist(), target.tolist()))
-        loops, seen = [], set()
-        for start in sorted(nxt):
-            if start in seen:
-                continue
-            loop, v = [], start
-            while v not in seen and v in nxt:
-                seen.add(v)
-                loop.append(v)
-                v = nxt[v]
-            loops.append(torch.tensor(loop, dtype=torch.long, device=self.device))
-        return loops
+        n, dev = self.n_verts, self.device
+        be = torch.nonzero(self.is_boundary_edge).reshape(-1)
+        nb = be.numel()
+        if nb == 0:
+            return []
+        u = self.edges[:, 0].index_select(0, be)
+        w = self.edges[:, 1].index_select(0, be)
+        # dart d < nb walks boundary edge d from u to w, dart nb + d back
+        origin, target = torch.cat([u, w]), torch.cat([w, u])
+        degree = torch.bincount(origin, minlength=n)
+        bad = torch.nonzero((degree != 0) & (degree != 2)).reshape(-1)
+        if bad.numel():
+            raise MeshError("non_manifold_vertices",
+                            f"boundary loops are undefined where more than two boundary edges meet: "
+                            f"{bad.numel()} vertices {format_indices(bad.tolist())}", bad.tolist())
+        neighbours = torch.zeros(n, dtype=torch.long, device=dev).index_add_(0, origin, target)  # sum of two
+        keys = u * n + w  # ascending: the edges are sorted
+
+        def dart(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+            pos = torch.searchsorted(keys, torch.minimum(a, b) * n + torch.maximum(a, b))
+            return torch.where(a < b, pos, pos + nb)
+
+        succ = dart(target, neighbours.index_select(0, target) - origin)
+        _, _, _, order, start = self._edge_unique
+        corner = order.index_select(0, start.index_select(0, be))  # opposite the edge, in its one face
+        forward = next_corner(self.faces).reshape(-1).index_select(0, corner) == u
+        along = torch.cat([forward, ~forward])  # the dart runs as its face does
+        steps = (2 * nb).bit_length()  # 2**steps > any cycle's length
+        ids = torch.arange(2 * nb, device=dev)
+        root = _doubling_min(origin * (2 * nb) + ids, succ, steps) % (2 * nb)  # dart from the smallest vertex
+        # each loop is two dart cycles, one per direction: keep the one its root chooses
+        r_origin, r_target = origin.index_select(0, root), target.index_select(0, root)
+        other = neighbours.index_select(0, r_origin) - r_target
+        twin = dart(r_origin, other)
+        r_along, t_along = along.index_select(0, root), along.index_select(0, twin)
+        keep = torch.where(r_along != t_along, r_along, r_target < other)
+        # rank along the cycle: distance to the dart before the root, by list ranking
+        p = torch.where(succ == root, ids, succ)
+        dist = (p != ids).long()
+        for _ in range(steps):
+            dist = dist + dist.index_select(0, p)
+            p = p.index_select(0, p)
+        rank = dist.index_select(0, root) - dist
+        kept = torch.nonzero(keep).reshape(-1)
+        first = r_origin.index_select(0, kept)
+        perm = torch.argsort(first * (2 * nb) + rank.index_select(0, kept))
+        _, sizes = torch.unique_consecutive(first.index_select(0, perm), return_counts=True)
+        return list(torch.split(origin.index_select(0, kept.index_select(0, perm)), sizes.tolist()))

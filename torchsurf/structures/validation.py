@@ -109,31 +109,26 @@ def validate(verts: torch.Tensor, topo: Topology, vertex_ptr: torch.Tensor,
     n_meshes = vertex_ptr.numel() - 1
     found: dict[str, tuple[torch.Tensor, torch.Tensor, str]] = {}  # name -> (global idx, ptr, noun)
 
-    f = verts[faces].detach()
-    area2 = torch.linalg.cross(f[:, 1] - f[:, 0], f[:, 2] - f[:, 0]).norm(dim=1)
+    verts = verts.detach()
+    p = verts.index_select(0, faces.reshape(-1)).view(-1, 3, 3)
+    area2 = torch.linalg.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]).norm(dim=1)
     e = topo.edges
-    edge_len = (verts[e[:, 0]] - verts[e[:, 1]]).detach().norm(dim=1)
+    edge_len = (verts.index_select(0, e[:, 0]) - verts.index_select(0, e[:, 1])).norm(dim=1)
     edge_mesh = torch.searchsorted(vertex_ptr, e[:, 0].contiguous(), right=True) - 1
     mean_len = torch.zeros(n_meshes, dtype=verts.dtype, device=verts.device).index_add_(0, edge_mesh, edge_len)
     mean_len = mean_len / torch.bincount(edge_mesh, minlength=n_meshes).clamp(min=1)
-    face_mesh = torch.searchsorted(face_ptr, torch.arange(faces.shape[0], device=faces.device), right=True) - 1
-    thresh = 2 * DEGENERATE_AREA_RTOL * mean_len[face_mesh] ** 2
+    face_mesh = torch.repeat_interleave(torch.arange(n_meshes, device=faces.device), face_ptr.diff(),
+                                        output_size=faces.shape[0])
+    thresh = 2 * DEGENERATE_AREA_RTOL * mean_len.index_select(0, face_mesh) ** 2
     found["degenerate_faces"] = (torch.nonzero(area2 <= thresh).reshape(-1), face_ptr, "zero-area faces")
 
     found["non_manifold_edges"] = (torch.nonzero(topo.edge_face_count > 2).reshape(-1), None,
                                    "non-manifold edges (more than two faces)")
     found["non_manifold_vertices"] = (topo.non_manifold_vertices, vertex_ptr,
                                       "non-manifold vertices (more than one fan of faces)")
-
-    n = topo.n_verts
-    directed = (faces * n + faces[:, [1, 2, 0]]).reshape(-1)
-    uniq, counts = torch.unique(directed, return_counts=True)
-    dup = uniq[counts > 1]
-    dup_lo = torch.minimum(dup // n, dup % n)
-    dup_hi = torch.maximum(dup // n, dup % n)
-    edge_idx = torch.searchsorted(e[:, 0] * n + e[:, 1], dup_lo * n + dup_hi)
-    edge_idx = edge_idx[topo.edge_face_count[edge_idx] == 2]
-    found["inconsistent_orientation"] = (edge_idx, None,
+    paired, _, _, same = topo.edge_corner_pairs
+    flipped = paired[same]
+    found["inconsistent_orientation"] = (flipped[topo.edge_face_count.index_select(0, flipped) == 2], None,
                                          "edges whose two faces run the same direction (inconsistent orientation)")
     found["unreferenced_vertices"] = (torch.nonzero(~topo.is_referenced).reshape(-1), vertex_ptr,
                                       "vertices used by no face")
