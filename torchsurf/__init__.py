@@ -3,12 +3,18 @@
 Layers, each importing only the ones above it in this list: ``errors``/``atomic``,
 ``structures`` (the :class:`Meshes` batch), ``linalg``, ``ops`` (operators), ``loop``
 (the iterative driver), ``plot``; ``demo`` and ``cli`` sit on top.
+
+Public names load on first use (:mod:`torchsurf.lazy`), so the CLI starts without torch.
 """
 
 from .errors import InputError, MeshError, MeshFileError, NonFiniteError, SolverError, StabilityError, TorchsurfError
-from .structures import Meshes, grid, icosphere, read_mesh, torus, uv_sphere, write_mesh
+from .lazy import lazy_package
 
 __version__ = "0.1.0"
 
 __all__ = ["Meshes", "grid", "icosphere", "torus", "uv_sphere", "read_mesh", "write_mesh", "TorchsurfError",
            "InputError", "MeshError", "MeshFileError", "SolverError", "NonFiniteError", "StabilityError"]
+
+lazy_package(__name__, {
+    ".structures": ("Meshes", "grid", "icosphere", "torus", "uv_sphere", "read_mesh", "write_mesh"),
+})

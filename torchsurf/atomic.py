@@ -11,7 +11,7 @@ import os
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterable, Iterator
+from typing import Iterable, Iterator, Mapping
 
 from .errors import InputError
 
@@ -37,6 +37,15 @@ def check_output_paths(paths: Iterable[str | os.PathLike], overwrite: bool = Fal
     if len({Path(p).expanduser().resolve() for p in paths}) != len(paths):
         raise InputError(f"output paths must differ, got {[str(p) for p in paths]}")
     return [check_output_path(p, overwrite, inputs) for p in paths]
+
+
+def check_input_paths(paths: Mapping[str | os.PathLike, str]) -> None:
+    """Raise :class:`InputError` ``"<path>: no such <what> file"`` for the first of ``paths``
+    (path -> what it holds, e.g. ``"mesh"``) that is no file; a command checks this (with its
+    outputs) before it imports any method code."""
+    for path, what in paths.items():
+        if not Path(path).expanduser().is_file():
+            raise InputError(f"{path}: no such {what} file")
 
 
 @contextmanager

@@ -6,7 +6,9 @@ Commands: ``info`` (mesh report), ``demo`` (the built-in default job), the resto
 ``segment`` (p-spectral segmentation), the ``osmosis`` group (image osmosis, mesh vertex fields), ``clone`` (mesh
 cloning by osmosis), ``inpaint`` (mesh inpainting by osmosis on normal-controlled coordinates)
 and ``batch`` (a task over a folder, optionally under torchrun).
-Bad input exits with status 2 and a single line on stderr, never a traceback.
+Bad input exits with status 2 and a single line on stderr, never a traceback. Every command
+takes ``--threads N`` (:mod:`torchsurf.threads`) and loads its method code (torch and up) only
+after its arguments, inputs and outputs are checked, so ``--help`` and those errors are instant.
 """
 
 from __future__ import annotations
@@ -16,10 +18,13 @@ import importlib
 import json
 import sys
 
+from .atomic import check_input_paths
 from .errors import InputError, TorchsurfError
+from .threads import add_threads_option, set_threads
 
 
 def _info(args) -> int:
+    check_input_paths({args.mesh: "mesh"})
     from .structures import Meshes
     from .structures.summary import mesh_summary
     from .structures.validation import ERRORS
@@ -62,6 +67,13 @@ def _commands_of(package: str, module: str = "commands"):
     return handler
 
 
+def _leaf(sub, name: str, **kw) -> argparse.ArgumentParser:
+    """A command's parser, with the options every command shares (``--threads``)."""
+    p = sub.add_parser(name, **kw)
+    add_threads_option(p)
+    return p
+
+
 def _add_run_options(p, config_help: str, set_example: str, report_help: str, render_help: str,
                      config_default: str | None = None) -> None:
     """The options every method command shares: --config, --set, --report, --render,
@@ -76,7 +88,7 @@ def _add_run_options(p, config_help: str, set_example: str, report_help: str, re
 
 
 def _add_segment(sub) -> None:
-    seg = sub.add_parser("segment", help="p-spectral segmentation of a mesh into k parts (thesis ch. 4)")
+    seg = _leaf(sub, "segment", help="p-spectral segmentation of a mesh into k parts (thesis ch. 4)")
     seg.add_argument("mesh", help="input mesh (OBJ, PLY, STL, OFF)")
     seg.add_argument("out", help="output stem: writes OUT.npy (labels) and OUT.ply (coloured mesh)")
     seg.add_argument("--k", type=int, help="number of segments (default: the config's)")
@@ -89,8 +101,8 @@ def _add_segment(sub) -> None:
 
 
 def _add_inpaint(sub) -> None:
-    p = sub.add_parser("inpaint", help="repair a damaged region or fill holes by osmosis on normal-controlled "
-                       "coordinates (thesis ch. 7, Algorithm 6)")
+    p = _leaf(sub, "inpaint", help="repair a damaged region or fill holes by osmosis on normal-controlled "
+              "coordinates (thesis ch. 7, Algorithm 6)")
     p.add_argument("mesh", help="damaged mesh (OBJ, PLY, STL, OFF)")
     p.add_argument("roi", help="damaged vertices with their rim: text file of 0-based vertex ids, or .npy bool "
                    "vertex mask; or 'holes' (close every hole with a coarse patch and inpaint it)")
@@ -110,7 +122,7 @@ def _add_osmosis(sub) -> None:
     for name, text in (("remove-shadow", "remove a shadow given its boundary band mask"),
                        ("remove-spotlight", "remove a spot light given its boundary band mask"),
                        ("compact", "reconstruct an image from its drift on an edge set")):
-        p = actions.add_parser(name, help=text)
+        p = _leaf(actions, name, help=text)
         p.add_argument("image", help="input image (PNG, JPEG)")
         if name == "compact":
             p.add_argument("out", help="output PNG")
@@ -125,8 +137,8 @@ def _add_osmosis(sub) -> None:
                          "configs/osmosis-*.yaml)", "thickening=4",
                          "write parameters, steps, residuals, time and scores", "write input | mask | result side by side")
         p.set_defaults(func=_commands_of("osmosis"))
-    p = actions.add_parser("mesh-field", help="edit a vertex field of a mesh by graph osmosis (thesis 5.6): "
-                           "remove a shadow-like region, or rebuild the field from its drift")
+    p = _leaf(actions, "mesh-field", help="edit a vertex field of a mesh by graph osmosis (thesis 5.6): "
+              "remove a shadow-like region, or rebuild the field from its drift")
     p.add_argument("mesh", help="mesh file (OBJ, PLY, OFF, STL); its geometry is not changed")
     p.add_argument("field", help=".npy array (V,) or (V, C), or a mesh file with vertex colours")
     p.add_argument("out", help="output .npy (the edited field) or .ply (the mesh with the field as colours)")
@@ -143,7 +155,7 @@ def _add_osmosis(sub) -> None:
 
 
 def _add_restoration(sub, name: str, help_text: str, preset: str, inputs: tuple[str, ...]):
-    p = sub.add_parser(name, help=help_text)
+    p = _leaf(sub, name, help=help_text)
     for arg in inputs:
         p.add_argument(arg, help="input mesh (OBJ, PLY, STL, OFF)" if arg == "mesh" else "aligned template patch")
     p.add_argument("out", help="output mesh path")
@@ -157,7 +169,7 @@ def _add_restoration(sub, name: str, help_text: str, preset: str, inputs: tuple[
 
 
 def _add_clone(sub) -> None:
-    p = sub.add_parser("clone", help="clone a disk patch into a region of a mesh by osmosis (thesis ch. 7, Alg. 5)")
+    p = _leaf(sub, "clone", help="clone a disk patch into a region of a mesh by osmosis (thesis ch. 7, Alg. 5)")
     p.add_argument("target", help="target mesh M1 (OBJ, PLY, STL, OFF)")
     p.add_argument("roi", help="ROI: text file of 0-based vertex indices, or .npy bool vertex mask")
     p.add_argument("patch", help="the patch P as a disk mesh file (OBJ, PLY, STL, OFF)")
@@ -171,14 +183,14 @@ def _add_clone(sub) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="torchsurf", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
-    info = sub.add_parser("info", help="print counts, topology and the validation report of a mesh file")
+    info = _leaf(sub, "info", help="print counts, topology and the validation report of a mesh file")
     info.add_argument("mesh", help="OBJ, PLY, STL or OFF file")
     info.add_argument("--json", action="store_true", help="print JSON")
     info.add_argument("--triangulate", action="store_true", help="fan-triangulate polygon faces")
     info.add_argument("--allow", nargs="*", default=[], metavar="PROBLEM",
                       help="defects that do not make the exit status non-zero")
     info.set_defaults(func=_info)
-    demo = sub.add_parser("demo", help="denoise a noisy CAD-like box made in code (metrics, renders)")
+    demo = _leaf(sub, "demo", help="denoise a noisy CAD-like box made in code (metrics, renders)")
     demo.add_argument("--out", default="out", help="output folder (default: ./out)")
     demo.add_argument("--config", default=None, help="YAML file overriding the defaults (see configs/demo.yaml)")
     demo.add_argument("--overwrite", action="store_true", help="replace earlier demo outputs")
@@ -196,7 +208,7 @@ def build_parser() -> argparse.ArgumentParser:
     comp.add_argument("--strip", choices=("adaptive", "smooth", "sharp"), default="adaptive",
                       help="sharp-edge mask on the seam strip (default: adaptive)")
     comp.add_argument("--strip-rings", type=int, default=2, help="strip width in face rings (default 2)")
-    gtt = sub.add_parser("transfer", help="geometric texture transfer onto a disk patch of a mesh (thesis ch. 3)")
+    gtt = _leaf(sub, "transfer", help="geometric texture transfer onto a disk patch of a mesh (thesis ch. 3)")
     gtt.add_argument("base", help="base mesh M_I (OBJ, PLY, STL, OFF)")
     gtt.add_argument("region", help="patch P: text file of 0-based vertex indices, or .npy bool vertex mask")
     gtt.add_argument("texture", help="gray-scale image, .npy height field (H, W) or geometry image (H, W, 3), "
@@ -218,8 +230,8 @@ def build_parser() -> argparse.ArgumentParser:
 def _add_batch(sub) -> None:
     from .batch.tasks import TASKS
 
-    p = sub.add_parser("batch", help="run a task over every file of a folder (batched, resumable; "
-                       "under torchrun split across ranks)")
+    p = _leaf(sub, "batch", help="run a task over every file of a folder (batched, resumable; "
+              "under torchrun split across ranks)")
     p.add_argument("task", choices=sorted(TASKS), help="the single-item command to run on each file")
     p.add_argument("in_dir", help="folder of inputs")
     p.add_argument("out_dir", help="folder of outputs (one per input, same name) and report.jsonl")
@@ -229,6 +241,8 @@ def _add_batch(sub) -> None:
     p.add_argument("--mask-dir", metavar="DIR", help="osmosis tasks: masks named like the inputs (black = band "
                    "or edges); required for remove-shadow / remove-spotlight")
     p.add_argument("--max-batch", type=int, default=16, help="items per call at most (default 16)")
+    p.add_argument("--workers", type=int, default=1, metavar="N", help="processes that run the items, each at "
+                   "--threads threads (default 1: this process; scale a folder with workers, not threads)")
     p.add_argument("--device", default="cpu", help="cpu or cuda (under torchrun: each rank's LOCAL_RANK GPU)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=_commands_of("batch"))
@@ -236,6 +250,7 @@ def _add_batch(sub) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    set_threads(args.threads)
     try:
         return args.func(args)
     except TorchsurfError as exc:

@@ -7,23 +7,17 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
-
-import torch
+from typing import TYPE_CHECKING
 
 from .atomic import check_output_path, write_json
 from .config import read_yaml_mapping
 from .errors import InputError
-from .plot import plot_convergence, render_mean_curvature
-from .restoration import (
-    add_noise,
-    bilateral_normal_filtering,
-    denoise,
-    load_params,
-    taubin_smoothing,
-)
-from .restoration.metrics import restoration_scores
-from .restoration.params import PRESETS
-from .structures import Meshes, box
+from .restoration.params import PRESETS, load_params
+
+if TYPE_CHECKING:
+    import torch
+
+    from .structures import Meshes
 
 #: The built-in default job; ``configs/demo.yaml`` holds the same values for editing.
 DEFAULT_CONFIG = {
@@ -59,6 +53,8 @@ def load_config(path: str | Path | None) -> dict:
 
 
 def _scores(verts: torch.Tensor, clean: Meshes, seconds: float | None) -> dict:
+    from .restoration.metrics import restoration_scores
+
     out = restoration_scores(clean.with_verts(verts), clean, samples=5000)[0]
     return out if seconds is None else {**out, "seconds": seconds}
 
@@ -81,6 +77,17 @@ def run_demo(out: str | Path = "out", config: str | Path | None = None, overwrit
     out = Path(out)
     for name in OUTPUTS:  # refuse before computing, not half-way through writing
         check_output_path(out / name, overwrite)
+    import torch  # method code only now: a call that fails the checks above never loads it
+
+    from .plot import plot_convergence, render_mean_curvature
+    from .restoration import (
+        add_noise,
+        bilateral_normal_filtering,
+        denoise,
+        taubin_smoothing,
+    )
+    from .structures import Meshes, box
+
     v, f = box(cfg["mesh"]["n"], tuple(cfg["mesh"]["size"]))
     clean = Meshes(v, f)
     g = torch.Generator().manual_seed(cfg["noise"]["seed"])
@@ -94,6 +101,7 @@ def run_demo(out: str | Path = "out", config: str | Path | None = None, overwrit
         "mesh": {"vertices": v.shape[0], "faces": f.shape[0], **cfg["mesh"]},
         "noise": cfg["noise"],
         "params": {"preset": cfg["denoise"]["preset"], **cfg["denoise"]["overrides"]},
+        "threads": torch.get_num_threads(),
         "iterations": int(result.iterations[0]),
         "stop_reason": result.run.stop_reason,
         "noisy": _scores(noisy.verts_packed(), clean, None),

@@ -7,8 +7,12 @@ or split across the ranks of ``torchrun`` (torch.distributed).
 - :mod:`.runner`: :func:`run_folder`, which ties them together and writes ``report.jsonl``.
 """
 
-from .plan import Item, Plan, group_items, make_plan
-from .runner import FolderRun, run_folder
-from .tasks import TASKS, Task
+from ..lazy import lazy_package
 
 __all__ = ["TASKS", "FolderRun", "Item", "Plan", "Task", "group_items", "make_plan", "run_folder"]
+
+lazy_package(__name__, {
+    ".plan": ("Item", "Plan", "group_items", "make_plan"),
+    ".runner": ("FolderRun", "run_folder"),
+    ".tasks": ("TASKS", "Task"),
+})

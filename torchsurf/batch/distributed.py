@@ -20,11 +20,13 @@ import torch.distributed as dist
 
 @dataclass(frozen=True)
 class World:
-    """This process's place: ``rank`` of ``size``; ``device`` for its tensors."""
+    """This process's place: ``rank`` of ``size``; ``device`` for its tensors; ``threads``: its
+    torch thread count."""
 
     rank: int
     size: int
     device: str
+    threads: int = 1
 
     @property
     def distributed(self) -> bool:
@@ -42,14 +44,14 @@ def join_world(device: str = "cpu") -> World:
     ``device="cuda"`` gives each rank the GPU of its ``LOCAL_RANK``.
     """
     if not launched():
-        return World(0, 1, device)
+        return World(0, 1, device, torch.get_num_threads())
     if device.startswith("cuda"):
         local = int(os.environ.get("LOCAL_RANK", "0"))
         torch.cuda.set_device(local)
         device = f"cuda:{local}"
     if not dist.is_initialized():
         dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
-    return World(dist.get_rank(), dist.get_world_size(), device)
+    return World(dist.get_rank(), dist.get_world_size(), device, torch.get_num_threads())
 
 
 def broadcast(obj, world: World):

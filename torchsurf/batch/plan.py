@@ -42,11 +42,11 @@ class Plan:
     pending: list[Item] = field(default_factory=list)
 
 
-def make_plan(task: Task, in_dir: str | Path, out_dir: str | Path) -> Plan:
-    """List ``in_dir``'s items for ``task`` and split them into finished and pending.
+def check_folders(in_dir: str | Path, out_dir: str | Path) -> tuple[Path, Path]:
+    """The resolved input and output folders.
 
     Raises:
-        InputError: ``in_dir`` is not a folder, holds no item, or is ``out_dir`` itself.
+        InputError: ``in_dir`` is not a folder, ``out_dir`` is it or is a file.
     """
     src, dst = Path(in_dir).expanduser().resolve(), Path(out_dir).expanduser().resolve()
     if not src.is_dir():
@@ -55,6 +55,16 @@ def make_plan(task: Task, in_dir: str | Path, out_dir: str | Path) -> Plan:
         raise InputError(f"the output folder must differ from the input folder {src}")
     if dst.exists() and not dst.is_dir():
         raise InputError(f"output path {dst} exists and is not a folder")
+    return src, dst
+
+
+def make_plan(task: Task, in_dir: str | Path, out_dir: str | Path) -> Plan:
+    """List ``in_dir``'s items for ``task`` and split them into finished and pending.
+
+    Raises:
+        InputError: see :func:`check_folders`; ``in_dir`` holds no item.
+    """
+    src, dst = check_folders(in_dir, out_dir)
     files = sorted(p for p in src.iterdir() if p.is_file() and p.suffix.lower() in task.suffixes)
     if not files:
         raise InputError(f"{src} holds no {'/'.join(task.suffixes)} file for task {task.name!r}")

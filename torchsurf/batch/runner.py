@@ -2,24 +2,31 @@
 
 The report ``OUT_DIR/report.jsonl`` holds one JSON line per item, its latest state: ``status``
 (``"ok"`` or ``"failed"``), the outputs, ``seconds`` (its load time plus its share of its group's
-run time), ``batch_size``, ``rank``, and ``metrics`` or ``error``. Items finished by an earlier
-run are skipped and keep their earlier line; failed items are tried again.
+run time), ``batch_size``, ``rank``, ``threads`` (torch threads of the process that ran it), and
+``metrics`` or ``error``. Items finished by an earlier run are skipped and keep their earlier
+line; failed items are tried again.
+
+A folder scales with processes, not threads (:mod:`torchsurf.threads`): ``workers > 1`` runs
+the pending items (of each rank, under torchrun) in that many spawned processes, each at this
+process's thread count, in chunks of items of similar file size, so items still share batched
+calls and a chunk that finishes early frees its worker for the next.
 """
 
 from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
-
-from tqdm.auto import tqdm
+from typing import TYPE_CHECKING
 
 from ..atomic import atomic_path
 from ..errors import InputError, TorchsurfError
-from .distributed import World, broadcast, gather, join_world, leave_world
-from .plan import Item, assign_ranks, group_items, make_plan
+from .plan import Item, assign_ranks, check_folders, group_items, make_plan
 from .tasks import TASKS, Task
+
+if TYPE_CHECKING:
+    from .distributed import World
 
 REPORT = "report.jsonl"
 
@@ -59,7 +66,7 @@ def _describe(exc: Exception) -> str:
 
 def _record(item: Item, status: str, seconds: float, world: World, batch_size: int, **extra) -> dict:
     return {"item": item.name, "status": status, "outputs": [p.name for p in item.outputs],
-            "seconds": seconds, "batch_size": batch_size, "rank": world.rank, **extra}
+            "seconds": seconds, "batch_size": batch_size, "rank": world.rank, "threads": world.threads, **extra}
 
 
 def _run_group(task: Task, params, items: list[Item], loaded: list, load_s: list[float],
@@ -79,6 +86,8 @@ def _run_group(task: Task, params, items: list[Item], loaded: list, load_s: list
 
 def _run_share(task: Task, params, items: list[Item], world: World, options: dict, max_batch: int,
                progress: bool) -> list[dict]:
+    from tqdm.auto import tqdm
+
     records, ok, loaded, load_s = [], [], [], []
     bar = tqdm(total=len(items), desc=f"{task.name}" + (f" [rank {world.rank}]" if world.distributed else ""),
                disable=not progress, position=world.rank, leave=True)
@@ -97,6 +106,45 @@ def _run_share(task: Task, params, items: list[Item], world: World, options: dic
         bar.update(len(group))
     bar.close()
     return records
+
+
+def _chunks(items: list[Item], workers: int, max_batch: int) -> list[list[Item]]:
+    """``items`` by file size, cut into runs of at most ``max_batch`` and at most an even share
+    of the workers."""
+    order = sorted(items, key=lambda it: (it.path.stat().st_size, it.name))
+    size = max(1, min(max_batch, -(-len(order) // workers)))
+    return [order[i:i + size] for i in range(0, len(order), size)]
+
+
+def _run_chunk(task: str, params, items: list[Item], world: World, options: dict, max_batch: int) -> list[dict]:
+    """One chunk in a worker process (the task goes by name: its functions do not pickle)."""
+    import torch
+
+    return _run_share(TASKS[task], params, items, replace(world, threads=torch.get_num_threads()), options,
+                      max_batch, False)
+
+
+def _run_workers(task: Task, params, items: list[Item], world: World, options: dict, max_batch: int,
+                 progress: bool, workers: int) -> list[dict]:
+    """:func:`_run_share` over ``items`` in ``workers`` spawned processes at ``world.threads`` threads."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from tqdm.auto import tqdm
+
+    from ..threads import set_threads
+
+    records = []
+    bar = tqdm(total=len(items), desc=f"{task.name} [{workers} workers]", disable=not progress, leave=True)
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=set_threads,
+                             initargs=(world.threads,)) as pool:
+        jobs = {pool.submit(_run_chunk, task.name, params, chunk, world, options, max_batch): len(chunk)
+                for chunk in _chunks(items, workers, max_batch)}
+        for job in as_completed(jobs):
+            records += job.result()
+            bar.update(jobs[job])
+    bar.close()
+    return sorted(records, key=lambda r: r["item"])
 
 
 def _read_report(path: Path) -> dict[str, dict]:
@@ -130,7 +178,7 @@ def _plan(task: Task, in_dir, out_dir, world_size: int):
 
 
 def run_folder(task: str, in_dir, out_dir, config=None, assignments=(), max_batch: int = 16,
-               device: str = "cpu", mask_dir=None, progress: bool = True) -> FolderRun:
+               device: str = "cpu", mask_dir=None, progress: bool = True, workers: int = 1) -> FolderRun:
     """Run ``task`` over every item of ``in_dir`` not yet finished in ``out_dir``.
 
     Under ``torchrun`` (``WORLD_SIZE > 1``) the pending items are split across the ranks by
@@ -144,6 +192,8 @@ def run_folder(task: str, in_dir, out_dir, config=None, assignments=(), max_batc
         max_batch: at most this many items per call (items of similar size share a call).
         device: ``"cpu"`` or ``"cuda"`` (under torchrun: the GPU of each rank's ``LOCAL_RANK``).
         mask_dir: folder of masks named like the inputs (osmosis tasks).
+        workers: processes that run this rank's items (1: this process), each at this
+            process's torch thread count.
 
     Raises:
         InputError: unknown task, bad parameters, a missing or empty input folder, a missing
@@ -151,12 +201,17 @@ def run_folder(task: str, in_dir, out_dir, config=None, assignments=(), max_batc
     """
     if task not in TASKS:
         raise InputError(f"unknown batch task {task!r}; choose from {sorted(TASKS)}")
+    if workers < 1:
+        raise InputError(f"workers must be >= 1, got {workers}")
     spec = TASKS[task]
-    params = spec.load_params(config, list(assignments))
     if spec.needs_mask_dir and mask_dir is None:
         raise InputError(f"batch task {task!r} needs a mask folder (--mask-dir)")
     if mask_dir is not None and not Path(mask_dir).is_dir():
         raise InputError(f"mask folder {mask_dir} does not exist or is not a folder")
+    check_folders(in_dir, out_dir)  # before the method code loads; rank 0's plan checks again
+    params = spec.load_params(config, list(assignments))
+    from .distributed import broadcast, gather, join_world, leave_world
+
     world = join_world(device)
     try:
         plan, shares, error = broadcast(_plan(spec, in_dir, out_dir, world.size) if world.rank == 0 else None, world)
@@ -164,7 +219,10 @@ def run_folder(task: str, in_dir, out_dir, config=None, assignments=(), max_batc
             raise InputError(error)
         mine = [plan.pending[i] for i in shares[world.rank]]
         options = {"device": world.device, "mask_dir": mask_dir}
-        records = _run_share(spec, params, mine, world, options, max_batch, progress)
+        if workers > 1 and len(mine) > 1:
+            records = _run_workers(spec, params, mine, world, options, max_batch, progress, workers)
+        else:
+            records = _run_share(spec, params, mine, world, options, max_batch, progress)
         every = gather(records, world)
         report = plan.out_dir / REPORT
         if world.rank == 0:

@@ -2,10 +2,14 @@
 (:func:`clone_mesh`, Algorithm 5; modules ``clone*``) and mesh inpainting on Normal-Controlled
 Coordinates (:func:`inpaint_mesh`, Algorithm 6; modules ``inpaint*``)."""
 
-from .clone import CloneResult, clone_mesh
-from .clone_params import CloneParams, load_clone_params
-from .inpaint import InpaintResult, inpaint_mesh
-from .inpaint_params import InpaintParams, load_inpaint_params
+from ..lazy import lazy_package
 
 __all__ = ["CloneParams", "CloneResult", "InpaintParams", "InpaintResult", "clone_mesh", "inpaint_mesh",
            "load_clone_params", "load_inpaint_params"]
+
+lazy_package(__name__, {
+    ".clone": ("CloneResult", "clone_mesh"),
+    ".clone_params": ("CloneParams", "load_clone_params"),
+    ".inpaint": ("InpaintResult", "inpaint_mesh"),
+    ".inpaint_params": ("InpaintParams", "load_inpaint_params"),
+})

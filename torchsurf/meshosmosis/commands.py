@@ -14,15 +14,16 @@ Every output path is checked before any work and written atomically at the end.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import torch
-
-from ..atomic import check_output_paths, write_json
+from ..atomic import check_input_paths, check_output_paths, write_json
 from ..config import parse_assignment
-from ..structures.io import read_index_mask
-from ..structures.meshes import Meshes
-from .clone import CloneResult, run_clone
-from .clone_params import load_clone_params
+
+if TYPE_CHECKING:
+    import torch
+
+    from ..structures.meshes import Meshes
+    from .clone import CloneResult
 
 
 def run_command(args) -> None:
@@ -32,8 +33,17 @@ def run_command(args) -> None:
     ``args``: ``target``, ``roi``, ``patch``, ``out``, ``config``, ``overrides`` (list of
     ``KEY=VALUE``), ``report``, ``render``, ``overwrite``, ``quiet``.
     """
-    inputs = [args.target, args.roi, args.patch] + ([args.config] if args.config else [])
-    paths = check_output_paths([args.out] + [p for p in (args.report, args.render) if p], args.overwrite, inputs)
+    inputs = {args.target: "target mesh", args.roi: "ROI", args.patch: "patch mesh"}
+    paths = check_output_paths([args.out] + [p for p in (args.report, args.render) if p], args.overwrite,
+                               list(inputs) + ([args.config] if args.config else []))
+    check_input_paths(inputs)
+    import torch  # method code only now: a call that fails the checks above never loads it
+
+    from ..structures.io import read_index_mask
+    from ..structures.meshes import Meshes
+    from .clone import run_clone
+    from .clone_params import load_clone_params
+
     overrides = dict(parse_assignment(a) for a in args.overrides)
     params = load_clone_params(args.config, overrides)
     target = Meshes.load(args.target)
@@ -41,7 +51,8 @@ def run_command(args) -> None:
     patch = Meshes.load(args.patch)
     result = run_clone(target, roi, patch, None, params, progress=not args.quiet)
     report = {"command": "clone", "target": str(args.target), "roi": str(args.roi), "patch": str(args.patch),
-              "output": str(args.out), "params": {"config": args.config, **overrides}, **result.report()}
+              "output": str(args.out), "params": {"config": args.config, **overrides},
+              "threads": torch.get_num_threads(), **result.report()}
     result.mesh.save(paths[0], overwrite=args.overwrite)
     if args.report:
         write_json(args.report, report, overwrite=args.overwrite)

@@ -14,20 +14,22 @@ interrupted run leaves nothing partial and an input is never overwritten.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import torch
-
-from ..atomic import check_output_paths, write_json
+from ..atomic import check_input_paths, check_output_paths, write_json
 from ..config import parse_assignment
-from ..structures.io import read_index_mask
-from ..structures.meshes import Meshes
-from .inpaint import HOLES, InpaintResult, inpaint_mesh
-from .inpaint_params import load_inpaint_params
+
+if TYPE_CHECKING:
+    from .inpaint import InpaintResult
 
 
 def _outputs(args) -> list[Path]:
-    inputs = [args.mesh] + [p for p in (args.config, args.reference) if p] + ([] if args.roi == HOLES else [args.roi])
-    return check_output_paths([args.out] + [p for p in (args.report, args.render) if p], args.overwrite, inputs)
+    """The checked output paths (the ROI, possibly the word ``holes``, is read later)."""
+    inputs = {args.mesh: "mesh", **({args.reference: "reference mesh"} if args.reference else {})}
+    paths = check_output_paths([args.out] + [p for p in (args.report, args.render) if p], args.overwrite,
+                               [*inputs, args.roi] + ([args.config] if args.config else []))
+    check_input_paths(inputs)
+    return paths
 
 
 def run_command(args) -> None:
@@ -38,6 +40,13 @@ def run_command(args) -> None:
     ``KEY=VALUE``), ``report``, ``render``, ``overwrite``, ``quiet``.
     """
     paths = _outputs(args)
+    import torch  # method code only now: a call that fails the checks above never loads it
+
+    from ..structures.io import read_index_mask
+    from ..structures.meshes import Meshes
+    from .inpaint import HOLES, inpaint_mesh
+    from .inpaint_params import load_inpaint_params
+
     overrides = dict(parse_assignment(a) for a in args.overrides)
     params = load_inpaint_params(args.config, overrides)
     mesh = Meshes.load(args.mesh)
@@ -46,7 +55,8 @@ def run_command(args) -> None:
     reference = Meshes.load(args.reference) if args.reference else None
     result = inpaint_mesh(mesh, roi, params, reference=reference, progress=not args.quiet)
     report = {"command": "inpaint", "mesh": str(args.mesh), "roi": str(args.roi), "output": str(args.out),
-              "params": {"config": args.config, **overrides}, **result.info}
+              "params": {"config": args.config, **overrides},
+              "threads": torch.get_num_threads(), **result.info}
     result.mesh.save(paths[0], overwrite=args.overwrite)
     if args.report:
         write_json(args.report, report, overwrite=args.overwrite)

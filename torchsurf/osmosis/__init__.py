@@ -13,41 +13,7 @@ on graphs: :mod:`.graph` (operator, EXP / IMP scheme, Dirichlet nodes, steady st
 (vertex-field editing, ``osmosis mesh-field``).
 """
 
-from .compact import canny_edges, compact_representation
-from .drift import canonical_theta, edge_drift_mask, pixel_drift
-from .evolve import OsmosisResult, build_model, evolve
-from .flux import EdgeFlux
-from .graph import (
-    GraphOsmosis,
-    GraphOsmosisResult,
-    GraphOsmosisScheme,
-    evolve_graph,
-    graph_steady_state,
-    graph_theta,
-)
-from .grid import central_gradient, grid_edges
-from .images import (
-    check_images,
-    positive,
-    quantize,
-    read_image,
-    read_mask,
-    rgb_to_gray,
-    write_image,
-)
-from .linear import LinearOsmosis
-from .masks import thicken
-from .nonlinear import NonlinearOsmosis, diffusivity
-from .nonlocal_graph import (
-    kernel_constant,
-    mesh_nonlocal_graph,
-    nonlocal_graph,
-    nonlocal_weights,
-)
-from .params import PRESETS, OsmosisParams, from_output_name, load_params
-from .schemes import ExplicitOsmosis, SemiImplicitOsmosis
-from .shadow import remove_shadow, remove_spotlight
-from .ssim import mse, psnr, ssim, ssim_map
+from ..lazy import lazy_package
 
 __all__ = [
     "PRESETS",
@@ -95,3 +61,24 @@ __all__ = [
     "thicken",
     "write_image",
 ]
+
+lazy_package(__name__, {
+    ".compact": ("canny_edges", "compact_representation"),
+    ".drift": ("canonical_theta", "edge_drift_mask", "pixel_drift"),
+    ".evolve": ("OsmosisResult", "build_model", "evolve"),
+    ".flux": ("EdgeFlux",),
+    ".graph": (
+        "GraphOsmosis", "GraphOsmosisResult", "GraphOsmosisScheme", "evolve_graph", "graph_steady_state",
+        "graph_theta",
+    ),
+    ".grid": ("central_gradient", "grid_edges"),
+    ".images": ("check_images", "positive", "quantize", "read_image", "read_mask", "rgb_to_gray", "write_image"),
+    ".linear": ("LinearOsmosis",),
+    ".masks": ("thicken",),
+    ".nonlinear": ("NonlinearOsmosis", "diffusivity"),
+    ".nonlocal_graph": ("kernel_constant", "mesh_nonlocal_graph", "nonlocal_graph", "nonlocal_weights"),
+    ".params": ("PRESETS", "OsmosisParams", "from_output_name", "load_params"),
+    ".schemes": ("ExplicitOsmosis", "SemiImplicitOsmosis"),
+    ".shadow": ("remove_shadow", "remove_spotlight"),
+    ".ssim": ("mse", "psnr", "ssim", "ssim_map"),
+})

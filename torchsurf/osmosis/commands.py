@@ -9,22 +9,9 @@ from __future__ import annotations
 
 import time
 
-from ..atomic import atomic_path, check_output_paths, write_json
+from ..atomic import atomic_path, check_input_paths, check_output_paths, write_json
 from ..config import parse_assignment
 from ..errors import InputError
-from .compact import compact_representation
-from .images import (
-    quantize,
-    read_image,
-    read_mask,
-    rgb_to_gray,
-    side_by_side,
-    write_image,
-)
-from .masks import thicken
-from .params import load_params
-from .shadow import remove_shadow
-from .ssim import mse, psnr, ssim
 
 REMOVAL = ("remove-shadow", "remove-spotlight")
 
@@ -32,6 +19,8 @@ REMOVAL = ("remove-shadow", "remove-spotlight")
 def resolve_params(action: str, config=None, overrides=None, model: str | None = None):
     """``(params, config, overrides)`` of an osmosis command: ``config`` (default: the preset of
     the action and model, e.g. ``"shadow"`` or ``"compact-linear"``) then ``overrides``."""
+    from .params import load_params
+
     overrides = dict(overrides or {})
     if model:
         overrides["model"] = model
@@ -49,6 +38,8 @@ def _params(args):
 
 
 def _scores(x, ref) -> dict:
+    from .ssim import mse, psnr, ssim
+
     return {"ssim": float(ssim(x, ref)[0]), "mse": float(mse(x, ref)[0]), "psnr": float(psnr(x, ref)[0])}
 
 
@@ -58,8 +49,16 @@ def run_command(args) -> None:
         from .mesh_field_commands import run_mesh_field
 
         return run_mesh_field(args)
-    inputs = [p for p in (args.image, args.mask, args.reference) if p]
-    paths = check_output_paths([args.out] + [p for p in (args.report, args.render) if p], args.overwrite, inputs)
+    inputs = {p: "image" for p in (args.image, args.mask, args.reference) if p}
+    paths = check_output_paths([args.out] + [p for p in (args.report, args.render) if p], args.overwrite, list(inputs))
+    check_input_paths(inputs)
+    import torch  # method code only now: a call that fails the checks above never loads it
+
+    from .compact import compact_representation
+    from .images import quantize, read_image, read_mask, rgb_to_gray, side_by_side, write_image
+    from .masks import thicken
+    from .shadow import remove_shadow
+
     params, config, overrides = _params(args)
     f = read_image(args.image)
     removal = args.action in REMOVAL
@@ -77,7 +76,7 @@ def run_command(args) -> None:
     out = quantize(result.image)
     report = {"command": f"osmosis {args.action}", "input": str(args.image), "mask": args.mask,
               "output": str(args.out), "config": config, "overrides": overrides, **result.report(),
-              "seconds": seconds}
+              "seconds": seconds, "threads": torch.get_num_threads()}
     ref = f if not removal else None  # compact data is compared with the image it encodes
     if args.reference:
         ref = read_image(args.reference) if removal else rgb_to_gray(read_image(args.reference))

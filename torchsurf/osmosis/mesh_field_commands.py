@@ -9,22 +9,24 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-import torch
-
-from ..atomic import atomic_path, check_output_paths, write_json
+from ..atomic import atomic_path, check_input_paths, check_output_paths, write_json
 from ..config import parse_assignment
 from ..errors import InputError
-from ..structures.io import load_trimesh, read_index_mask
-from ..structures.meshes import Meshes
-from .mesh_field import edit_mesh_field, load_mesh_field_params
+
+if TYPE_CHECKING:
+    import numpy as np
 
 FIELD_OUTPUTS = (".npy", ".ply")
 
 
 def read_vertex_field(path: str | Path, n: int) -> np.ndarray:
     """``(n, C)`` float64 field from a ``.npy`` array or the vertex colours of a mesh file."""
+    import numpy as np
+
+    from ..structures.io import load_trimesh
+
     p = Path(path)
     if not p.is_file():
         raise InputError(f"{p}: no such field file")
@@ -51,6 +53,8 @@ def read_vertex_field(path: str | Path, n: int) -> np.ndarray:
 
 def write_vertex_field(path: Path, field: np.ndarray, verts: np.ndarray, faces: np.ndarray) -> None:
     """Write ``field (V, C)`` as ``.npy`` or as the vertex colours of a ``.ply`` mesh."""
+    import numpy as np
+
     if path.suffix.lower() == ".npy":
         with open(path, "wb") as fh:
             np.save(fh, field)
@@ -69,8 +73,16 @@ def run_mesh_field(args) -> None:
     out = Path(args.out)
     if out.suffix.lower() not in FIELD_OUTPUTS:
         raise InputError(f"{out}: the output must end in one of {FIELD_OUTPUTS}")
-    inputs = [p for p in (args.mesh, args.field, args.shadow) if p]
-    paths = check_output_paths([out] + [p for p in (args.report, args.render) if p], args.overwrite, inputs)
+    inputs = {args.mesh: "mesh", args.field: "field", **({args.shadow: "shadow"} if args.shadow else {})}
+    paths = check_output_paths([out] + [p for p in (args.report, args.render) if p], args.overwrite, list(inputs))
+    check_input_paths(inputs)
+    import numpy as np  # method code only now: a call that fails the checks above never loads it
+    import torch
+
+    from ..structures.io import read_index_mask
+    from ..structures.meshes import Meshes
+    from .mesh_field import edit_mesh_field, load_mesh_field_params
+
     overrides = dict(parse_assignment(a) for a in args.overrides)
     for name in ("band", "init", "weights"):
         if getattr(args, name) is not None:
@@ -89,7 +101,8 @@ def run_mesh_field(args) -> None:
         write_vertex_field(tmp, edited, verts, faces)
     if args.report:
         report = {"command": "osmosis mesh-field", "mesh": str(args.mesh), "field": str(args.field),
-                  "shadow": args.shadow, "output": str(out), **result.report(), "seconds": seconds}
+                  "shadow": args.shadow, "output": str(out), **result.report(), "seconds": seconds,
+                  "threads": torch.get_num_threads()}
         write_json(args.report, report, overwrite=args.overwrite)
     if args.render:
         from ..plot import render_meshes

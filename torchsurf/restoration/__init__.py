@@ -2,13 +2,7 @@
 context-aware completion by ADMM on the energy (2.4), with the noise model, the metrics, two classic
 baselines, and the denoiser as a differentiable layer (:mod:`.unrolled`)."""
 
-from .baselines import bilateral_normal_filtering, taubin_smoothing
-from .metrics import hausdorff, mean_normal_angle, msae, vertex_error
-from .noise import add_noise
-from .params import PRESETS, RestorationParams, load_params
-from .pipeline import RestorationResult, denoise, restore
-from .tasks import Completed, FilledHoles, complete, fill_holes
-from .unrolled import DenoiseLayer, unrolled_denoise
+from ..lazy import lazy_package
 
 __all__ = [
            "PRESETS",
@@ -31,3 +25,13 @@ __all__ = [
            "unrolled_denoise",
            "vertex_error",
 ]
+
+lazy_package(__name__, {
+    ".baselines": ("bilateral_normal_filtering", "taubin_smoothing"),
+    ".metrics": ("hausdorff", "mean_normal_angle", "msae", "vertex_error"),
+    ".noise": ("add_noise",),
+    ".params": ("PRESETS", "RestorationParams", "load_params"),
+    ".pipeline": ("RestorationResult", "denoise", "restore"),
+    ".tasks": ("Completed", "FilledHoles", "complete", "fill_holes"),
+    ".unrolled": ("DenoiseLayer", "unrolled_denoise"),
+})

@@ -8,25 +8,33 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import torch
-
-from ..atomic import check_output_paths, write_json
+from ..atomic import check_input_paths, check_output_paths, write_json
 from ..config import parse_assignment
 from ..errors import InputError
-from ..plot import render_mean_curvature
-from ..structures.io import read_index_mask
-from ..structures.meshes import Meshes
-from .params import load_params
+
+if TYPE_CHECKING:
+    from ..structures.meshes import Meshes
 
 
 def _outputs(args) -> list[Path]:
-    inputs = [args.mesh] + ([args.patch] if args.command == "complete" else [])
-    return check_output_paths([args.out] + [p for p in (args.report, args.render) if p], args.overwrite, inputs)
+    inputs = {args.mesh: "mesh"}
+    if args.command == "complete":
+        inputs.update({args.patch: "patch mesh", **({args.region: "region"} if args.region else {})})
+    if args.reference:
+        inputs[args.reference] = "reference mesh"
+    paths = check_output_paths([args.out] + [p for p in (args.report, args.render) if p], args.overwrite, list(inputs))
+    check_input_paths(inputs)
+    return paths
 
 
 def _restore(args, mesh: Meshes, params):
     """Run the command's task; returns (input for the render, result, extra report fields)."""
+    import torch
+
+    from ..structures.io import read_index_mask
+    from ..structures.meshes import Meshes
     from .pipeline import denoise
     from .tasks import complete, fill_holes
 
@@ -49,6 +57,11 @@ def _restore(args, mesh: Meshes, params):
 def run_command(args) -> None:
     """Execute a parsed ``denoise`` / ``fill-holes`` / ``complete`` command line."""
     paths = _outputs(args)
+    import torch  # method code only now: a call that fails the checks above never loads it
+
+    from ..structures.meshes import Meshes
+    from .params import load_params
+
     params = load_params(args.config, dict(parse_assignment(a) for a in args.overrides))
     mesh = Meshes.load(args.mesh)
     t0 = time.perf_counter()
@@ -56,7 +69,7 @@ def run_command(args) -> None:
     seconds = time.perf_counter() - t0
     report = {"command": args.command, "input": str(args.mesh), "output": str(args.out),
               "params": {"config": args.config, **dict(parse_assignment(a) for a in args.overrides)},
-              "seconds": seconds, **info, **result.report()}
+              "seconds": seconds, "threads": torch.get_num_threads(), **info, **result.report()}
     if args.reference:
         from .metrics import restoration_scores
 
@@ -68,6 +81,8 @@ def run_command(args) -> None:
     if args.report:
         write_json(args.report, report, overwrite=args.overwrite)
     if args.render:
+        from ..plot import render_mean_curvature
+
         render_mean_curvature([before, result.meshes], args.render, ["before", "after"], overwrite=args.overwrite)
     if not args.quiet:
         m = report["meshes"][0]

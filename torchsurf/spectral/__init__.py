@@ -8,29 +8,7 @@
 * :mod:`.segmentation`: k-way segmentation from the eigenvector embedding.
 """
 
-from ..ops.graphs import mesh_graph
-from ..structures.graphs import (
-                         Graphs,
-                         cat_graphs,
-                         edge_list_graph,
-                         grid_graph,
-                         knn_graph,
-)
-from .eigen import EigenResult, p_eigenpairs
-from .estimates import ols_eigenvalue, p_normalize, p_orthogonality
-from .linear import laplacian_eigenpairs
-from .params import PRESETS, SpectralParams, load_params
-from .plaplacian import (
-                         p_energy,
-                         p_laplacian,
-                         p_norm_p,
-                         p_rayleigh_gradient,
-                         p_rayleigh_quotient,
-                         psi,
-                         psi_inv,
-                         transformed_rayleigh_gradient,
-                         transformed_rayleigh_quotient,
-)
+from ..lazy import lazy_package
 
 __all__ = [
                          "PRESETS",
@@ -58,3 +36,16 @@ __all__ = [
                          "transformed_rayleigh_gradient",
                          "transformed_rayleigh_quotient",
 ]
+
+lazy_package(__name__, {
+    "..ops.graphs": ("mesh_graph",),
+    "..structures.graphs": ("Graphs", "cat_graphs", "edge_list_graph", "grid_graph", "knn_graph"),
+    ".eigen": ("EigenResult", "p_eigenpairs"),
+    ".estimates": ("ols_eigenvalue", "p_normalize", "p_orthogonality"),
+    ".linear": ("laplacian_eigenpairs",),
+    ".params": ("PRESETS", "SpectralParams", "load_params"),
+    ".plaplacian": (
+        "p_energy", "p_laplacian", "p_norm_p", "p_rayleigh_gradient", "p_rayleigh_quotient", "psi", "psi_inv",
+        "transformed_rayleigh_gradient", "transformed_rayleigh_quotient",
+    ),
+})

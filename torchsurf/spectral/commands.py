@@ -11,14 +11,13 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from ..atomic import atomic_path, check_output_paths, write_json
+from ..atomic import atomic_path, check_input_paths, check_output_paths, write_json
 from ..config import parse_assignment
-from ..structures.meshes import Meshes
-from .params import load_params
-from .segmentation import segment
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 def output_stem(out: str) -> Path:
@@ -29,6 +28,7 @@ def output_stem(out: str) -> Path:
 
 def label_colours(labels: np.ndarray) -> np.ndarray:
     """``(V, 4)`` uint8 RGBA of matplotlib's ``tab10`` cycle per label."""
+    import numpy as np
     from matplotlib import colormaps
 
     return (np.asarray(colormaps["tab10"](labels % 10)) * 255).round().astype(np.uint8)
@@ -37,6 +37,7 @@ def label_colours(labels: np.ndarray) -> np.ndarray:
 def write_segmentation(verts: np.ndarray, faces: np.ndarray, labels: np.ndarray, npy: Path, ply: Path,
                        overwrite: bool = False) -> None:
     """Write ``labels (V,)`` to ``npy`` and the mesh coloured by label to ``ply``, atomically."""
+    import numpy as np
     import trimesh
 
     with atomic_path(npy, overwrite=overwrite) as tmp:
@@ -52,6 +53,14 @@ def run_command(args) -> None:
     npy, ply = stem.parent / (stem.name + ".npy"), stem.parent / (stem.name + ".ply")
     inputs = [args.mesh] + ([args.config] if args.config else [])
     check_output_paths([npy, ply] + [p for p in (args.report, args.render) if p], args.overwrite, inputs)
+    check_input_paths({args.mesh: "mesh"})
+    import numpy as np  # method code only now: a call that fails the checks above never loads it
+    import torch
+
+    from ..structures.meshes import Meshes
+    from .params import load_params
+    from .segmentation import segment
+
     overrides = dict(parse_assignment(a) for a in args.overrides)
     for key in ("k", "p", "method"):
         if getattr(args, key) is not None:
@@ -68,6 +77,7 @@ def run_command(args) -> None:
     report = {"command": "segment", "input": str(args.mesh), "labels": str(npy), "mesh": str(ply),
               "params": {"config": args.config or "segment", **overrides}, "k": params.k, "p": params.p,
               "method": params.method, "weights": params.weights, "seconds": seconds,
+              "threads": torch.get_num_threads(),
               "segment_sizes": np.bincount(labels, minlength=params.k).tolist(), **eig}
     if args.report:
         write_json(args.report, report, overwrite=args.overwrite)

@@ -13,29 +13,7 @@ Typed errors (:class:`~torchsurf.errors.MeshError` with ``problem``): ``region_n
 ``parametrisation_folded``; bad arguments raise :class:`~torchsurf.errors.InputError`.
 """
 
-from .assemble import Assembly, assemble
-from .boundary import (
-    RefinedLoop,
-    allocate,
-    boundary_offset,
-    fan_split,
-    loop_edges,
-    refine_loop,
-)
-from .constraints import ConstraintSet
-from .param import circle_angles, signed_areas, tutte_disk
-from .params import MODEL_DEFAULTS, MODELS, TransferParams, load_transfer_params
-from .region import Region, extract_region
-from .setup import TransferSetup, prepare_transfer, texture_of
-from .textures import (
-    Texture,
-    geometry_image_texture,
-    height_field_texture,
-    image_heights,
-    load_texture,
-    texture_from_mesh,
-)
-from .transfer import TransferResult, run_transfer, transfer
+from ..lazy import lazy_package
 
 __all__ = [
     "MODELS", "MODEL_DEFAULTS", "Assembly", "ConstraintSet", "RefinedLoop", "Region", "Texture",
@@ -44,3 +22,18 @@ __all__ = [
     "image_heights", "load_texture", "load_transfer_params", "loop_edges", "prepare_transfer", "refine_loop",
     "run_transfer", "signed_areas", "texture_from_mesh", "texture_of", "transfer", "tutte_disk",
 ]
+
+lazy_package(__name__, {
+    ".assemble": ("Assembly", "assemble"),
+    ".boundary": ("RefinedLoop", "allocate", "boundary_offset", "fan_split", "loop_edges", "refine_loop"),
+    ".constraints": ("ConstraintSet",),
+    ".param": ("circle_angles", "signed_areas", "tutte_disk"),
+    ".params": ("MODEL_DEFAULTS", "MODELS", "TransferParams", "load_transfer_params"),
+    ".region": ("Region", "extract_region"),
+    ".setup": ("TransferSetup", "prepare_transfer", "texture_of"),
+    ".textures": (
+        "Texture", "geometry_image_texture", "height_field_texture", "image_heights", "load_texture",
+        "texture_from_mesh",
+    ),
+    ".transfer": ("TransferResult", "run_transfer", "transfer"),
+})

@@ -16,25 +16,32 @@ interrupted run leaves nothing partial and an input is never overwritten.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import torch
-
-from ..atomic import check_output_paths, write_json
+from ..atomic import check_input_paths, check_output_paths, write_json
 from ..config import parse_assignment
-from ..structures.io import read_index_mask
-from ..structures.meshes import Meshes
-from .params import load_transfer_params
-from .textures import load_texture
-from .transfer import TransferResult, run_transfer
+
+if TYPE_CHECKING:
+    import torch
+
+    from ..structures.meshes import Meshes
+    from .transfer import TransferResult
 
 
 def _outputs(args) -> list[Path]:
-    inputs = [args.base, args.region, args.texture] + ([args.config] if args.config else [])
-    return check_output_paths([args.out] + [p for p in (args.report, args.render) if p], args.overwrite, inputs)
+    inputs = {args.base: "base mesh", args.region: "region", args.texture: "texture"}
+    paths = check_output_paths([args.out] + [p for p in (args.report, args.render) if p], args.overwrite,
+                               list(inputs) + ([args.config] if args.config else []))
+    check_input_paths(inputs)
+    return paths
 
 
 def read_region(path: str | Path, n_verts: int) -> torch.Tensor:
     """(V,) bool vertex mask from a text file of vertex indices or a ``.npy`` mask / index array."""
+    import torch
+
+    from ..structures.io import read_index_mask
+
     return torch.as_tensor(read_index_mask(path, n_verts, "vertex", "base"))
 
 
@@ -46,6 +53,13 @@ def run_command(args) -> None:
     ``None``), ``overrides`` (list of ``KEY=VALUE``), ``report``, ``render``, ``overwrite``, ``quiet``.
     """
     paths = _outputs(args)
+    import torch  # method code only now: a call that fails the checks above never loads it
+
+    from ..structures.meshes import Meshes
+    from .params import load_transfer_params
+    from .textures import load_texture
+    from .transfer import run_transfer
+
     overrides = dict(parse_assignment(a) for a in args.overrides)
     if args.model:
         overrides["model"] = args.model
@@ -56,7 +70,7 @@ def run_command(args) -> None:
     result = run_transfer(base, mask, texture, params, progress=not args.quiet)
     report = {"command": "transfer", "base": str(args.base), "region": str(args.region),
               "texture": str(args.texture), "output": str(args.out),
-              "params": {"config": args.config, **overrides}, **result.report()}
+              "params": {"config": args.config, **overrides}, "threads": torch.get_num_threads(), **result.report()}
     result.mesh.save(paths[0], overwrite=args.overwrite)
     if args.report:
         write_json(args.report, report, overwrite=args.overwrite)
