@@ -1,8 +1,11 @@
 """Reading and writing triangle-mesh files (OBJ, PLY, STL, OFF).
 
 OBJ is parsed here, positions only and in file order (trimesh splits vertices along texture
-seams, which changes the topology); the other formats go through trimesh with ``process=False``
-so vertex order is kept. Every failure is a :class:`~torchsurf.errors.MeshFileError` naming the
+seams, which changes the topology): numpy finds the vertex and face lines and their tokens over
+the whole file at once and parses the numbers in C (``np.fromstring``); files the vectorised
+parser does not cover (line continuations, indented lines, bytes it cannot parse) take the
+line-by-line path, which also names the line of every error. The other formats go through
+trimesh with ``process=False`` so vertex order is kept. Every failure is a :class:`~torchsurf.errors.MeshFileError` naming the
 file (and the line, for OBJ). Writes are atomic and refuse to replace an existing file unless
 ``overwrite=True``.
 """
@@ -42,12 +45,128 @@ def _logical_lines(text: str):
         yield start, pending
 
 
+_WHITESPACE = np.zeros(256, dtype=bool)
+_WHITESPACE[[9, 10, 11, 12, 13, 32]] = True
+_TAGS = np.zeros(256, dtype=np.uint8)  # line kind by first byte: 1 vertex, 2 face
+_TAGS[ord("v")], _TAGS[ord("f")] = 1, 2
+
+
 def _read_obj(p: Path, triangulate: bool) -> tuple[np.ndarray, np.ndarray]:
-    verts, faces = [], []
+    data = p.read_bytes()
     try:
-        text = p.read_text(errors="strict")
+        text = None if data.isascii() else data.decode()
     except UnicodeDecodeError as exc:
         raise MeshFileError(f"{p}: not a text OBJ file ({exc.reason} at byte {exc.start})") from None
+    # the vectorised parser splits lines at \n only: anything else str.splitlines breaks at, or
+    # a continuation, goes line by line
+    simple = (b"\\" not in data and (b"\r" not in data or data.count(b"\r") == data.count(b"\r\n"))
+              and not any(c in data for c in (b"\x0b", b"\x0c", b"\x1c", b"\x1d", b"\x1e"))
+              and (text is None or not any(c in text for c in "\x85\u2028\u2029")))
+    parsed = _parse_obj(p, data, triangulate) if simple else None
+    if parsed is None:
+        return _read_obj_lines(p, data.decode() if text is None else text, triangulate)
+    return parsed
+
+
+def _tokens(block: np.ndarray, line_start: np.ndarray, dtype) -> tuple[np.ndarray, np.ndarray] | None:
+    """Numbers of the lines packed in ``block`` (uint8, each line ending in a newline, its tag
+    already blanked) and the count per line; ``a/b/c`` keeps ``a``. None where a token is not
+    a number of ``dtype`` (the caller then parses line by line)."""
+    if not block.size:
+        return np.zeros(0, dtype=dtype), np.zeros(0, dtype=np.int64)
+    space = _WHITESPACE[block]
+    slash = block == ord("/")
+    after_space = np.empty_like(space)
+    after_space[0], after_space[1:] = True, space[:-1]
+    token = ~space & after_space
+    if slash[token].any():  # a token starting with '/'
+        return None
+    sep = space | slash
+    number = ~sep
+    number[1:] &= sep[:-1]
+    counts = np.diff(np.searchsorted(np.flatnonzero(token), line_start), append=int(token.sum()))
+    if slash.any():
+        block = block.copy()
+        block[slash] = ord(" ")
+    try:
+        values = np.fromstring(block.tobytes(), dtype=dtype, sep=" ")
+    except ValueError:
+        return None
+    if values.size != int(number.sum()):
+        return None
+    return values[token[number]] if slash.any() else values, counts
+
+
+def _raise_first(p: Path, problems: list[tuple[int, Exception]]) -> None:
+    if problems:
+        raise min(problems, key=lambda x: x[0])[1]
+
+
+def _parse_obj(p: Path, data: bytes, triangulate: bool) -> tuple[np.ndarray, np.ndarray] | None:
+    """Vectorised OBJ parse of ``data`` (lines split at ``\\n``), or None where a line is
+    indented or a token cannot be parsed (the line-by-line parser then reads the file)."""
+    buf = np.frombuffer(data if data.endswith(b"\n") else data + b"\n", dtype=np.uint8)
+    end = np.flatnonzero(buf == ord("\n"))
+    start = np.empty_like(end)
+    start[0], start[1:] = 0, end[:-1] + 1
+    first = buf[start]
+    if ((first == ord(" ")) | (first == ord("\t"))).any():
+        return None
+    # a vertex / face line is its tag, then whitespace or the end of the line
+    tagged = _WHITESPACE[buf[np.minimum(start + 1, end)]] & (start < end)
+    kind = np.where(tagged, _TAGS[first], 0)
+    length = end - start + 1
+    byte_kind = np.repeat(kind, length)
+    parts = []
+    for tag in (1, 2):
+        lines = np.flatnonzero(kind == tag)
+        block = buf[byte_kind == tag]
+        offset = np.cumsum(length[lines]) - length[lines]
+        block[offset] = ord(" ")  # drop the tag
+        parsed = _tokens(block, offset, np.float64 if tag == 1 else np.int64)
+        if parsed is None:
+            return None
+        parts.append((lines, *parsed))
+    (v_lines, v_values, v_counts), (f_lines, f_values, f_counts) = parts
+    if not v_lines.size and not f_lines.size:
+        raise MeshFileError(f"{p}: no vertices or faces found; not an OBJ mesh")
+    problems = []
+    short = np.flatnonzero(v_counts < 3)
+    if short.size:
+        b = short[0]
+        problems.append((v_lines[b], MeshFileError(f"{p}:{v_lines[b] + 1}: vertex line has {v_counts[b]} "
+                                                   f"coordinates, expected 3 (truncated file?)")))
+    short = np.flatnonzero(f_counts < 3)
+    if short.size:
+        b = short[0]
+        problems.append((f_lines[b], MeshFileError(f"{p}:{f_lines[b] + 1}: face has {f_counts[b]} vertices "
+                                                   f"(truncated file?)")))
+    triangles = np.maximum(f_counts - 2, 0)
+    poly = np.flatnonzero(f_counts > 3)
+    if poly.size and not triangulate:
+        b = poly[0]
+        problems.append((f_lines[b], MeshError("non_triangular_faces",
+                                               f"{p}:{f_lines[b] + 1}: face with {f_counts[b]} vertices; pass "
+                                               f"triangulate=True to fan-triangulate polygons",
+                                               [int(triangles[:b].sum())])))
+    _raise_first(p, problems)
+    v_offset = np.cumsum(v_counts) - v_counts
+    verts = v_values[v_offset[:, None] + np.arange(3)] if (v_counts != 3).any() else v_values.reshape(-1, 3)
+    # OBJ is 1-based; negative indices count back from the last vertex read so far
+    seen = np.searchsorted(v_lines, f_lines)  # vertices before each face line
+    idx = np.where(f_values > 0, f_values - 1, np.repeat(seen, f_counts) + f_values)
+    if not poly.size:
+        return verts, idx.reshape(-1, 3)
+    f_offset = np.cumsum(f_counts) - f_counts
+    face = np.repeat(np.arange(f_lines.size), triangles)
+    m = np.arange(face.size) - np.repeat(np.cumsum(triangles) - triangles, triangles) + 1
+    base = f_offset[face]
+    return verts, np.stack([idx[base], idx[base + m], idx[base + m + 1]], 1)
+
+
+def _read_obj_lines(p: Path, text: str, triangulate: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The line-by-line OBJ parser (the reference of :func:`_parse_obj`)."""
+    verts, faces = [], []
     for lineno, line in _logical_lines(text):
         tok = line.split()
         if not tok:
