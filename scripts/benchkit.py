@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import os
+import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 
@@ -28,3 +30,15 @@ def parse_args(doc: str, quick: bool = True, **extra) -> argparse.Namespace:
 def data_dir() -> Path:
     """The shared data folder: ``$TORCHSURF_DATA``, default ``../shared/data`` beside the checkout."""
     return Path(os.environ.get("TORCHSURF_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+
+
+def copy_bandwidth(n_bytes: int = 512 * 2**20, repeats: int = 5) -> float:
+    """GB/s of the fastest of ``repeats`` copies of an ``n_bytes`` array, counting read + write."""
+    src = np.ones(n_bytes // 8)
+    dst = np.empty_like(src)
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        np.copyto(dst, src)
+        best = min(best, time.perf_counter() - t0)
+    return 2 * n_bytes / best / 1e9
