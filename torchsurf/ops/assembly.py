@@ -54,9 +54,11 @@ FACE_CHUNK = 32768
 
 
 def face_chunks(topo: Topology) -> list[tuple[torch.Tensor, torch.Tensor]]:
-    """Contiguous ``(faces_t, face_edges_t)`` blocks of (3, <=FACE_CHUNK) for the face pass."""
+    """Contiguous ``(faces_t, face_edges_t)`` blocks of (3, <=FACE_CHUNK) for the face pass,
+    int32 where the indices fit (half the memory and the index traffic of int64)."""
     def make():
-        ft, fet = topo.faces.T, topo.face_edges.T
+        small = max(topo.n_verts, topo.n_edges) < 2**31
+        ft, fet = (x.T.to(torch.int32) if small else x.T for x in (topo.faces, topo.face_edges))
         return [(ft[:, s:s + FACE_CHUNK].contiguous(), fet[:, s:s + FACE_CHUNK].contiguous())
                 for s in range(0, ft.shape[1], FACE_CHUNK)]
 
@@ -79,24 +81,24 @@ def vertex_pattern(topo: Topology) -> Pattern:
         n_up = torch.bincount(lo, minlength=n)
         n_lo = torch.bincount(hi, minlength=n)
         row_start = torch.cumsum(n_up + n_lo + 1, 0) - (n_up + n_lo + 1)
-        rows = torch.zeros(nnz, dtype=torch.long, device=dev)
-        rows.index_fill_(0, row_start[1:], 1)
-        rows = torch.cumsum(rows, 0)
-        cols = torch.empty(nnz, dtype=torch.long, device=dev)
+        indices = torch.zeros(2, nnz, dtype=torch.long, device=dev)
+        rows, cols = indices[0], indices[1]
+        torch.cumsum(rows.index_fill_(0, row_start[1:], 1), 0, out=rows)
         perm = torch.empty_like(cols)
         ar_e = torch.arange(n_edges, device=dev)
         ar_v = torch.arange(n, device=dev)
         # every write below runs through ascending positions (cache-friendly): the upper entries
         # in edge order, the lower ones in order of their row, then the diagonal
         pos_up = ar_e + (row_start + n_lo + 1 - (torch.cumsum(n_up, 0) - n_up)).index_select(0, lo)
-        by_hi = torch.argsort(hi, stable=True)  # lower entries of row hi, ordered by lo
+        # lower entries of row hi, ordered by lo (a stable sort on int32 keys: twice as fast)
+        by_hi = torch.argsort(hi.to(torch.int32) if n <= 2**31 - 1 else hi, stable=True)
         pos_lo = ar_e + (row_start - (torch.cumsum(n_lo, 0) - n_lo)).index_select(0, hi.index_select(0, by_hi))
         pos_diag = row_start + n_lo
         for pos, c, src in ((pos_up, hi, n + 2 * ar_e), (pos_lo, lo.index_select(0, by_hi), n + 2 * by_hi + 1),
                             (pos_diag, ar_v, ar_v)):
             cols.index_copy_(0, pos, c)
             perm.index_copy_(0, pos, src)
-        return Pattern(SparsityPattern(torch.stack([rows, cols]), (n, n)), perm)
+        return Pattern(SparsityPattern(indices, (n, n)), perm)
 
     return _cached(topo, "vertex_pattern", make)
 

@@ -42,7 +42,9 @@ def prev_corner(x: torch.Tensor) -> torch.Tensor:
 
 def _other_corners(k: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Flat corner indices ``3f + (c+1)%3`` and ``3f + (c+2)%3`` of flat corners ``k = 3f + c``."""
-    c = k - (k // 3) * 3  # integer % is several times slower than // on the CPU
+    # k // 3 by a multiply-shift, exact below 2**31: integer division is ~4x slower on the CPU
+    f = (k * 2863311531) >> 33 if k.numel() and int(k.max()) < 2**31 else k // 3
+    c = k - 3 * f
     return (c == 2).long().mul_(-3).add_(k).add_(1), (c == 0).long().mul_(3).add_(k).sub_(1)
 
 

@@ -94,6 +94,25 @@ def check_arrays(verts: torch.Tensor, faces: torch.Tensor, mesh_index: int | Non
                         bad.tolist(), mesh_index)
 
 
+#: Faces per block of the area check: small enough for its temporaries to stay in cache.
+FACE_CHUNK = 32768
+
+
+def _double_areas(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """(F,) twice the area of every face, block by block, one 1-D gather per coordinate (both
+    several times faster on the CPU than gathering (F, 3, 3) at once)."""
+    x = verts.T.contiguous()
+    out = verts.new_empty(faces.shape[0])
+    for s in range(0, faces.shape[0], FACE_CHUNK):
+        idx = faces[s:s + FACE_CHUNK].reshape(-1)
+        p = [x[k].index_select(0, idx).view(-1, 3) for k in range(3)]
+        a = [c[:, 1] - c[:, 0] for c in p]
+        b = [c[:, 2] - c[:, 0] for c in p]
+        cross = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+        out[s:s + FACE_CHUNK] = (cross[0] ** 2 + cross[1] ** 2 + cross[2] ** 2).sqrt_()
+    return out
+
+
 def validate(verts: torch.Tensor, topo: Topology, vertex_ptr: torch.Tensor,
              face_ptr: torch.Tensor) -> list[ValidationReport]:
     """Report defects of every mesh of a packed batch (arrays already passed :func:`check_arrays`).
@@ -110,10 +129,10 @@ def validate(verts: torch.Tensor, topo: Topology, vertex_ptr: torch.Tensor,
     found: dict[str, tuple[torch.Tensor, torch.Tensor, str]] = {}  # name -> (global idx, ptr, noun)
 
     verts = verts.detach()
-    p = verts.index_select(0, faces.reshape(-1)).view(-1, 3, 3)
-    area2 = torch.linalg.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]).norm(dim=1)
+    area2 = _double_areas(verts, faces)
     e = topo.edges
-    edge_len = (verts.index_select(0, e[:, 0]) - verts.index_select(0, e[:, 1])).norm(dim=1)
+    x = verts.T.contiguous()
+    edge_len = sum((x[k].index_select(0, e[:, 0]) - x[k].index_select(0, e[:, 1])) ** 2 for k in range(3)).sqrt_()
     edge_mesh = torch.searchsorted(vertex_ptr, e[:, 0].contiguous(), right=True) - 1
     mean_len = torch.zeros(n_meshes, dtype=verts.dtype, device=verts.device).index_add_(0, edge_mesh, edge_len)
     mean_len = mean_len / torch.bincount(edge_mesh, minlength=n_meshes).clamp(min=1)
