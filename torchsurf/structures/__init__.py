@@ -5,6 +5,7 @@ from .graphs import Graphs, cat_graphs, edge_list_graph, grid_graph, knn_graph
 from .io import read_mesh, write_mesh
 from .meshes import Meshes
 from .primitives import box, grid, icosphere, torus, uv_sphere
+from .reorder import Reordering
 from .topology import Topology
 from .validation import ValidationReport
 
@@ -12,6 +13,7 @@ __all__ = [
            "Graphs",
            "Meshes",
            "Topology",
+           "Reordering",
            "ValidationReport",
            "box",
            "cat_graphs",

@@ -11,6 +11,7 @@ import torch
 
 from ..errors import InputError, MeshError
 from .io import read_mesh, write_mesh
+from .reorder import REORDER_MIN_VERTS, Reordering, locality_order
 from .topology import Topology
 from .validation import ERRORS, ValidationReport, check_arrays, validate
 
@@ -210,6 +211,33 @@ class Meshes:
         vptr = torch.cat([counts.new_zeros(1), counts.cumsum(0)])
         return Meshes._from_packed(self._verts[keep], new_index[self._faces], vptr, self.face_ptr, None,
                                    self.allow)
+
+    def reordered(self, min_verts: int = REORDER_MIN_VERTS) -> tuple["Meshes", Reordering]:
+        """This batch with each mesh's vertices in reverse Cuthill-McKee order and its faces
+        sorted by their first vertex, so operators touch nearby memory (the (n x 3) cotangent
+        product on a 1.31M-face icosphere runs ~2x faster); a batch with fewer than
+        ``min_verts`` vertices is returned as it is, with the identity order.
+
+        The order depends on the faces only and is cached on the topology with the reordered
+        topology, so later calls (on :meth:`with_verts` batches too) only permute the vertices.
+        Autograd flows through the permutation.
+
+        Returns:
+            the reordered batch (same meshes, offsets and face orientation) and the
+            :class:`~torchsurf.structures.reorder.Reordering` that maps per-vertex and per-face
+            results back to this batch's order.
+        """
+        n = self._verts.shape[0]
+        if n < min_verts:
+            ar_v, ar_f = torch.arange(n, device=self.device), torch.arange(self._faces.shape[0], device=self.device)
+            return self, Reordering(ar_v, ar_f, ar_v, ar_f)
+        topo = self.topology
+        if "locality" not in topo.cache:
+            order, faces = locality_order(topo, self.vertex_batch)
+            topo.cache["locality"] = (order, Topology(faces, n, self.vertex_ptr))
+        order, new_topo = topo.cache["locality"]
+        return Meshes._from_packed(order.verts_from_input(self._verts), new_topo.faces, self.vertex_ptr,
+                                   self.face_ptr, new_topo, self.allow), order
 
     # ---- conversion ----------------------------------------------------------------------
     def with_verts(self, verts: torch.Tensor) -> "Meshes":

@@ -18,10 +18,13 @@ def mesh_summary(mesh: Meshes) -> dict:
     n_v = int(topo.is_referenced.sum())
     chi = n_v - topo.n_edges + f.shape[0]
     loops = topo.boundary_loops if manifold else []
-    comps = int(torch.unique(topo.components[f.reshape(-1)]).numel())
+    # every unreferenced vertex is a component of its own; the others lie on faces
+    comps = topo.n_components - (v.shape[0] - n_v)
     # chi = sum over components of (2 - 2 g - b): total genus from chi, components and loops.
     genus = (2 * comps - chi - len(loops)) // 2 if manifold and "inconsistent_orientation" not in names else None
     e = topo.edges
+    x = v.T.contiguous()  # one 1-D gather per coordinate: the fast layout on the CPU
+    lengths = sum((x[k].index_select(0, e[:, 0]) - x[k].index_select(0, e[:, 1])) ** 2 for k in range(3)).sqrt_()
     return {
         "vertices": int(v.shape[0]),
         "faces": int(f.shape[0]),
@@ -34,7 +37,7 @@ def mesh_summary(mesh: Meshes) -> dict:
         "closed": manifold and not loops,
         "manifold": manifold,
         "oriented": "inconsistent_orientation" not in names,
-        "mean_edge_length": float((v[e[:, 0]] - v[e[:, 1]]).norm(dim=1).mean()),
+        "mean_edge_length": float(lengths.mean()),
         "bounding_box": [v.min(0).values.tolist(), v.max(0).values.tolist()],
         "valid": rep.ok,
         "problems": rep.to_dict(),
