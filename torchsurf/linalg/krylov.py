@@ -288,9 +288,8 @@ def _reductions(pb: _Problem, groups):
         groups = Segments.of(groups, int(groups.max()) + 1 if groups.numel() else 0)
     if groups.n_rows != pb.B.shape[0]:
         raise InputError(f"groups cover {groups.n_rows} rows, B has {pb.B.shape[0]}")
-    if groups.n_items == 1:  # one group: the plain column sums, and scalars broadcast
-        return lambda U, V: _dot(U, V)[None], lambda s: s
-    return lambda U, V: groups.sum(U * V), groups.expand
+    # the same sums for a block alone and in a batch (Segments.sum); one group's scalars broadcast
+    return lambda U, V: groups.sum(U * V), (lambda s: s) if groups.n_items == 1 else groups.expand
 
 
 def bicgstab(A, B: torch.Tensor, x0: torch.Tensor | None = None, rtol: float = 1e-10,

@@ -1,8 +1,13 @@
 """Reductions over the contiguous row segments of a packed batch.
 
 Packed batch data (the vertices, faces or edges of :class:`~torchsurf.structures.Meshes`) stores
-each item's rows as one contiguous run, in item order. A segment sum over such runs is several
-times cheaper than ``index_add_`` onto the item ids, and for a single item it is a plain sum.
+each item's rows as one contiguous run, in item order. A segment sum here gives every item
+bit for bit the sum it gets when it is reduced alone: each segment is cut into chunks of
+:data:`CHUNK` rows counted from its own start (the last one zero-padded), each chunk is summed
+by the same vectorised kernel, and the chunk sums are added in order by a running sum (on the
+CPU, whose ``cumsum`` is sequential). So a batched iterative scheme follows exactly the
+trajectories of one call per item, at about three times the cost of a plain ``sum`` (less
+than ``index_add_`` onto the item ids).
 """
 
 from __future__ import annotations
@@ -10,6 +15,9 @@ from __future__ import annotations
 import torch
 
 from ..errors import InputError
+
+#: Rows per chunk of a segment sum.
+CHUNK = 512
 
 
 class Segments:
@@ -30,6 +38,20 @@ class Segments:
         self.lengths = lengths
         self.n_items = lengths.shape[0]
         self.n_rows = int(lengths.sum())
+        chunks = (lengths + CHUNK - 1) // CHUNK  # (B,) chunks per segment
+        padded = chunks * CHUNK
+        self.n_padded = int(padded.sum())
+        # row r of item b goes to row r + shift_b of the padded layout
+        shift = (torch.cumsum(padded, 0) - padded) - (torch.cumsum(lengths, 0) - lengths)
+        self.destination = (torch.arange(self.n_rows, device=lengths.device)
+                            + torch.repeat_interleave(shift, lengths, output_size=self.n_rows))
+        # chunk c of item b goes to column c of row b of a (B, most chunks) table
+        self.width = max(int(chunks.max()) if self.n_items else 0, 1)
+        start = torch.cumsum(chunks, 0) - chunks
+        n_chunks = int(chunks.sum())
+        owner = torch.repeat_interleave(torch.arange(self.n_items, device=lengths.device), chunks,
+                                        output_size=n_chunks)
+        self.chunk_destination = owner * self.width + torch.arange(n_chunks, device=lengths.device) - start[owner]
 
     @classmethod
     def of(cls, index: torch.Tensor, n_items: int) -> Segments:
@@ -42,11 +64,17 @@ class Segments:
         """Per-item sums of ``x`` over its rows along ``dim`` (of size N), which becomes B."""
         if x.shape[dim] != self.n_rows:
             raise InputError(f"Segments.sum: {x.shape[dim]} rows along dim {dim}, expected {self.n_rows}")
+        rows = x.movedim(dim, -1).contiguous()  # rows last: a view for (N, k) column-major and (3, N) data
+        lead = rows.shape[:-1]
         if self.n_items == 1:
-            return x.sum(dim, keepdim=True)
-        dim = dim % x.dim()
-        lengths = self.lengths.expand(*x.shape[:dim], self.n_items).contiguous()  # one row per leading index
-        return torch.segment_reduce(x, "sum", lengths=lengths, axis=dim)
+            chunked = torch.nn.functional.pad(rows, (0, max(self.n_padded, CHUNK) - self.n_rows))
+            table = chunked.view(*lead, 1, -1, CHUNK).sum(-1)
+        else:
+            chunked = rows.new_zeros(*lead, self.n_padded).index_copy_(-1, self.destination, rows)
+            partial = chunked.view(*lead, -1, CHUNK).sum(-1)
+            table = partial.new_zeros(*lead, self.n_items * self.width).index_copy_(-1, self.chunk_destination, partial)
+            table = table.view(*lead, self.n_items, self.width)
+        return table.cumsum(-1)[..., -1].movedim(-1, dim)  # trailing zeros leave the running sum as it is
 
     def expand(self, s: torch.Tensor, dim: int = 0) -> torch.Tensor:
         """Rows carrying their item's value of ``s``, whose ``dim`` (of size B) becomes N; a
