@@ -109,7 +109,7 @@ def symmetric_vertex_pattern(topo: Topology) -> Pattern:
     def make():
         p = vertex_pattern(topo)
         n = topo.n_verts
-        perm = torch.where(p.perm < n, p.perm, n + (p.perm - n) // 2)
+        perm = torch.minimum(p.perm, (p.perm + n) >> 1)  # diagonal slots stay, slot n + 2e(+1) -> n + e
         return Pattern(p.sparsity, perm)
 
     return _cached(topo, "symmetric_vertex_pattern", make)

@@ -84,10 +84,12 @@ class Topology:
         ``start[e]``)."""
         f = self.faces
         n = self.n_verts
-        i, j = next_corner(f), prev_corner(f)  # (F,3): ends of the edge opposite corner c
-        key = torch.minimum(i, j).mul_(n).add_(torch.maximum(i, j)).reshape(-1)
-        sorted_key, order = torch.sort(key, stable=True)
-        del i, j, key
+        key = torch.empty_like(f)
+        for c in range(3):  # column by column: temporaries of F, not 3F, entries
+            i, j = f[:, (c + 1) % 3], f[:, (c + 2) % 3]  # ends of the edge opposite corner c
+            torch.minimum(i, j, out=key[:, c]).mul_(n).add_(torch.maximum(i, j))
+        sorted_key, order = torch.sort(key.reshape(-1), stable=True)
+        del key
         first = torch.ones_like(sorted_key, dtype=torch.bool)
         torch.ne(sorted_key[1:], sorted_key[:-1], out=first[1:])
         inverse = torch.empty_like(order).scatter_(0, order, torch.cumsum(first, 0).sub_(1))
