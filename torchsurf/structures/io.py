@@ -74,27 +74,31 @@ def _tokens(block: np.ndarray, line_start: np.ndarray, dtype) -> tuple[np.ndarra
     a number of ``dtype`` (the caller then parses line by line)."""
     if not block.size:
         return np.zeros(0, dtype=dtype), np.zeros(0, dtype=np.int64)
-    space = _WHITESPACE[block]
-    slash = block == ord("/")
-    after_space = np.empty_like(space)
-    after_space[0], after_space[1:] = True, space[:-1]
-    token = ~space & after_space
-    if slash[token].any():  # a token starting with '/'
-        return None
-    sep = space | slash
-    number = ~sep
-    number[1:] &= sep[:-1]
-    counts = np.diff(np.searchsorted(np.flatnonzero(token), line_start), append=int(token.sum()))
-    if slash.any():
-        block = block.copy()
-        block[slash] = ord(" ")
+    # bytes <= 32 separate tokens; a control byte numpy does not take for whitespace then
+    # fails the parse below, so it never passes silently
+    space = block <= 32
+    token = np.empty_like(space)  # a token's first byte: not a space, after one
+    token[0] = not space[0]
+    np.greater(space[:-1], space[1:], out=token[1:])
+    counts = np.add.reduceat(token.view(np.uint8), line_start, dtype=np.uint32).astype(np.int64)
+    keep = None
+    if (block == ord("/")).any():  # a/b/c: parse every field, keep each token's first
+        slash = block == ord("/")
+        if slash[token].any():  # a token starting with '/'
+            return None
+        sep = space | slash
+        number = ~sep
+        number[1:] &= sep[:-1]
+        keep = token[number]
+        block = np.where(slash, np.uint8(ord(" ")), block)
+    del space, token
     try:
         values = np.fromstring(block.tobytes(), dtype=dtype, sep=" ")
     except ValueError:
         return None
-    if values.size != int(number.sum()):
+    if values.size != (counts.sum() if keep is None else keep.size):
         return None
-    return values[token[number]] if slash.any() else values, counts
+    return (values if keep is None else values[keep]), counts
 
 
 def _raise_first(p: Path, problems: list[tuple[int, Exception]]) -> None:
@@ -116,11 +120,10 @@ def _parse_obj(p: Path, data: bytes, triangulate: bool) -> tuple[np.ndarray, np.
     tagged = _WHITESPACE[buf[np.minimum(start + 1, end)]] & (start < end)
     kind = np.where(tagged, _TAGS[first], 0)
     length = end - start + 1
-    byte_kind = np.repeat(kind, length)
     parts = []
     for tag in (1, 2):
         lines = np.flatnonzero(kind == tag)
-        block = buf[byte_kind == tag]
+        block = buf[np.repeat(kind == tag, length)]  # the tag's lines, back to back
         offset = np.cumsum(length[lines]) - length[lines]
         block[offset] = ord(" ")  # drop the tag
         parsed = _tokens(block, offset, np.float64 if tag == 1 else np.int64)
