@@ -32,14 +32,15 @@ def cotangent_kernel(verts_t: torch.Tensor, faces_t: torch.Tensor
         opposite corner c; double_area: (F,) ``2 A``.
     """
     idx = faces_t.reshape(-1)
-    # one 1-D gather per coordinate: several times faster than index_select along dim 1 on the CPU
-    p = torch.stack([verts_t[0].index_select(0, idx), verts_t[1].index_select(0, idx),
-                     verts_t[2].index_select(0, idx)]).view(3, 3, -1)  # xyz, corner, F
-    e0, e1, e2 = p[:, 2] - p[:, 1], p[:, 0] - p[:, 2], p[:, 1] - p[:, 0]  # opposite corners 0, 1, 2
-    sq = torch.stack([(e0 * e0).sum(0), (e1 * e1).sum(0), (e2 * e2).sum(0)])
-    cx = e1[1] * e2[2] - e1[2] * e2[1]
-    cy = e1[2] * e2[0] - e1[0] * e2[2]
-    cz = e1[0] * e2[1] - e1[1] * e2[0]
+    # (corner, F) per coordinate, one 1-D gather each: several times faster on the CPU than one
+    # gather along dim 1 of (3, V)
+    x, y, z = (verts_t[k].index_select(0, idx).view(3, -1) for k in range(3))
+    # the edges opposite corners 0, 1, 2, per coordinate
+    ex, ey, ez = ((p[2] - p[1], p[0] - p[2], p[1] - p[0]) for p in (x, y, z))
+    sq = torch.stack([ex[c] * ex[c] + ey[c] * ey[c] + ez[c] * ez[c] for c in range(3)])
+    cx = ey[1] * ez[2] - ez[1] * ey[2]
+    cy = ez[1] * ex[2] - ex[1] * ez[2]
+    cz = ex[1] * ey[2] - ey[1] * ex[2]
     dbl2 = cx * cx + cy * cy + cz * cz
     # clamp before sqrt/division and select after, so zero-area faces give zero (not NaN) gradients
     nonzero = dbl2 > 0

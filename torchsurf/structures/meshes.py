@@ -70,7 +70,7 @@ class Meshes:
         self.face_ptr = torch.cat([torch.zeros(1, dtype=torch.long), nf.cumsum(0)]).to(dev)
         self._verts = torch.cat(vs) if len(vs) > 1 else vs[0]
         offsets = self.vertex_ptr[:-1].tolist()
-        self._faces = torch.cat([f + o for f, o in zip(fs, offsets)])
+        self._faces = torch.cat([f + o for f, o in zip(fs, offsets)]) if len(fs) > 1 else fs[0].clone()
         self._topology: Topology | None = None
         self.allow = tuple(allow)
         if validate:

@@ -76,19 +76,20 @@ def check_arrays(verts: torch.Tensor, faces: torch.Tensor, mesh_index: int | Non
     if faces.dtype.is_floating_point or faces.dtype == torch.bool:
         raise MeshError("bad_faces", f"face indices must be integers, got {faces.dtype}",
                         mesh_index=mesh_index)
-    bad = torch.nonzero(((faces < 0) | (faces >= verts.shape[0])).any(1)).reshape(-1)
-    if bad.numel():
+    outside = (faces < 0) | (faces >= verts.shape[0])
+    if bool(outside.any()):  # a flat test first: per-face reductions are slow on the CPU
+        bad = torch.nonzero(outside.any(1)).reshape(-1)
         raise MeshError("index_out_of_range",
                         f"{bad.numel()} faces index vertices outside [0, {verts.shape[0]}): faces "
                         f"{format_indices(bad.tolist())}", bad.tolist(), mesh_index)
-    bad = torch.nonzero(~torch.isfinite(verts).all(1)).reshape(-1)
-    if bad.numel():
+    if not bool(torch.isfinite(verts).all()):
+        bad = torch.nonzero(~torch.isfinite(verts).all(1)).reshape(-1)
         raise MeshError("non_finite_vertices",
                         f"{bad.numel()} vertices have NaN or infinite coordinates: vertices "
                         f"{format_indices(bad.tolist())}", bad.tolist(), mesh_index)
     same = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
-    bad = torch.nonzero(same).reshape(-1)
-    if bad.numel():
+    if bool(same.any()):
+        bad = torch.nonzero(same).reshape(-1)
         raise MeshError("repeated_face_vertices",
                         f"{bad.numel()} faces repeat a vertex: faces {format_indices(bad.tolist())}",
                         bad.tolist(), mesh_index)
