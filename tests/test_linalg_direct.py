@@ -9,6 +9,7 @@ import torch
 from torchsurf.errors import InputError, SolverError
 from torchsurf.linalg import (cache_info, cholmod_available, clear_cache, direct, factorize,
                               from_scipy, solve)
+from torchsurf.linalg import pardiso
 from torchsurf.linalg.pattern import SparsityPattern
 
 BACKENDS = ["superlu", "cholespy"] + (["cholmod"] if cholmod_available() else [])
@@ -273,3 +274,50 @@ def test_many_columns_solve_and_gradient_stay_on_device(backend, device):
                                                                       .numpy()), rtol=1e-9)
     X.sum().backward()
     assert w.grad.device == B.device and B.grad.device == B.device
+
+
+# ------------------------------------------------------------------ PARDISO (optional pypardiso)
+
+needs_pardiso = pytest.mark.skipif(not pardiso.pardiso_available(), reason="pypardiso / MKL not installed")
+
+
+def _drift_matrix(nx=12, seed=0):
+    """A structurally symmetric, column diagonally dominant, non-symmetric M-matrix I - L_theta."""
+    rng = np.random.default_rng(seed)
+    L = sp.csr_matrix(grid_laplacian(nx, shift=0.0))
+    upper = sp.triu(L, 1).tocoo()
+    theta = rng.uniform(-0.9, 0.9, upper.nnz)
+    off = sp.coo_matrix((-upper.data * (1 - theta), (upper.row, upper.col)), L.shape) \
+        + sp.coo_matrix((-upper.data * (1 + theta), (upper.col, upper.row)), L.shape)
+    A = off - sp.diags(np.asarray(off.sum(0)).ravel())  # columns sum to 0
+    M = sp.csr_matrix(sp.identity(L.shape[0]) - 5.0 * A)
+    M.sort_indices()
+    return M
+
+
+@needs_pardiso
+def test_pardiso_lu_solves_and_keeps_several_factors():
+    M0, M1 = _drift_matrix(seed=0), _drift_matrix(seed=1)
+    assert np.array_equal(M0.indices, M1.indices) and (M0 != M0.T).nnz
+    b = np.random.default_rng(2).standard_normal(M0.shape[0])
+    lu = pardiso.PardisoLU(M0, factors=2)
+    lu.refactor(M1.data, 1)
+    for slot, M in ((0, M0), (1, M1)):
+        x = lu.solve(b, slot)
+        assert np.allclose(x, spl.spsolve(M.tocsc(), b), rtol=1e-12, atol=1e-13)
+    lu.refactor(M1.data, 0)  # a new numeric factorization on the same analysis
+    assert np.allclose(lu.solve(b, 0), lu.solve(b, 1), rtol=1e-14, atol=1e-15)
+
+
+@needs_pardiso
+def test_pardiso_lu_bad_input():
+    M = _drift_matrix()
+    with pytest.raises(InputError, match="square float64 CSR"):
+        pardiso.PardisoLU(M[:, :-1].tocsr())
+    with pytest.raises(InputError, match="square float64 CSR"):
+        pardiso.PardisoLU(M.astype(np.float32))
+    lu = pardiso.PardisoLU(M)
+    with pytest.raises(InputError, match="slot"):
+        lu.refactor(M.data, 1)
+    with pytest.raises(InputError, match="slot"):
+        lu.refactor(M.data[:-1], 0)

@@ -19,6 +19,9 @@ its matrix-free product, its diagonal and its COO assembly live here once.
 
 from __future__ import annotations
 
+from functools import cached_property
+
+import scipy.sparse
 import torch
 from torch import Tensor
 
@@ -51,13 +54,31 @@ class EdgeFlux:
             raise InputError(f"edges {loops[:10].tolist()} join a node to itself")
         self.edges, self.n = edges, int(n)
         p, q = edges
-        nodes = torch.arange(self.n, device=edges.device)
-        # raw entries in the order of _raw_values, then every diagonal (so I - tau A is stored)
-        rows = torch.cat([p, p, q, q, nodes])
-        cols = torch.cat([q, p, p, q, nodes])
-        keys, self._slot = torch.unique(rows * self.n + cols, sorted=True, return_inverse=True)
-        self._pattern = SparsityPattern(torch.stack([keys // self.n, keys % self.n]), (self.n, self.n))
+        # The stored entries: (p, q), (q, p) per edge and every diagonal (so I - tau A is stored),
+        # kept as int32 CSR plus each raw entry's position (a few bytes per entry: megapixel grids).
+        diagonal = torch.arange(self.n, device=edges.device) * (self.n + 1)
+        keys, inverse = torch.unique(torch.cat([p * self.n + q, q * self.n + p, diagonal]), sorted=True,
+                                     return_inverse=True)
+        small = keys.numel() < 2 ** 31 and self.n < 2 ** 31
+        index = torch.int32 if small else torch.int64
+        self._position = inverse.to(index)
+        self._crow = torch._convert_indices_from_coo_to_csr(keys // self.n, self.n, out_int32=small)
+        self._col = (keys % self.n).to(index)
         self._blocks: dict[int, SparsityPattern] = {}
+
+    @cached_property
+    def _pattern(self) -> SparsityPattern:
+        """The COO pattern of the stored entries (built for :meth:`matrix` only)."""
+        rows = torch.repeat_interleave(torch.arange(self.n, device=self._col.device), self._crow.diff())
+        return SparsityPattern(torch.stack([rows, self._col.long()]), (self.n, self.n))
+
+    @cached_property
+    def _slot(self) -> Tensor:
+        """Positions of the raw entries of :meth:`_values`: (p, q), (p, p), (q, p), (q, q), (i, i)."""
+        E, (p, q) = self.num_edges, self.edges
+        pos = self._position.long()
+        diagonal = pos[2 * E:]
+        return torch.cat([pos[:E], diagonal[p], pos[E:2 * E], diagonal[q], diagonal])
 
     @property
     def num_edges(self) -> int:
@@ -101,3 +122,17 @@ class EdgeFlux:
             idx = (self._pattern.indices[:, None, :] + offsets[None, :, None]).reshape(2, -1)
             self._blocks = {K: SparsityPattern(idx, (K * self.n, K * self.n))}
         return self._blocks[K].coo(values.reshape(-1))
+
+    def implicit_system(self, c: Tensor, theta: Tensor, tau: float) -> scipy.sparse.csr_matrix:
+        """``I - tau A`` of one system, ``c, theta (E,)``, as a scipy CSR on the host, without the
+        COO tensor and its conversions (the values of ``add_diagonal(matrix(c, theta), 1,
+        scale=-tau)``, bit for bit: the same sums in the same order)."""
+        E = self.num_edges
+        values = torch.zeros(self._col.numel(), dtype=c.dtype, device=c.device)
+        values.index_add_(0, self._position[:2 * E], torch.cat([c * (1.0 - theta), c * (1.0 + theta)]))
+        diagonal = self._position[2 * E:]
+        values[diagonal] = self.diagonal(c, theta)
+        values.mul_(-tau)
+        values[diagonal] += 1.0
+        return scipy.sparse.csr_matrix((values.cpu().numpy(), self._col.cpu().numpy(), self._crow.cpu().numpy()),
+                                       shape=(self.n, self.n))

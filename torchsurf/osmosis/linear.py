@@ -55,8 +55,9 @@ class LinearOsmosis:
         self.theta = theta
 
     def conductance(self, u: Tensor) -> Tensor:
-        """Edge conductance ``(B, C, E)`` at the state ``u (B, C, H, W)``: ``1 / h²``."""
-        return torch.full_like(self.theta, 1.0 / self.h ** 2)
+        """Edge conductance ``(B, C, E)`` at the state ``u (B, C, H, W)``: ``1 / h²`` (a broadcast
+        view, no storage)."""
+        return self.theta.new_full((1,), 1.0 / self.h ** 2).expand_as(self.theta)
 
     def coefficients(self, u: Tensor) -> tuple[Tensor, Tensor]:
         """``(c, theta)``, each ``(B, C, E)``, of the operator ``A(u)`` of the state ``u``."""

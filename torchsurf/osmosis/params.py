@@ -50,7 +50,10 @@ class OsmosisParams:
             set (compact data) -- by this many pixels with a square ``(|N|+1)``-wide element as
             MATLAB's ``ones(N+1)``; negative values shrink it.
         h: grid spacing.
-        solver, krylov_rtol, krylov_maxiter: semi-implicit linear solver.
+        solver, krylov_rtol, krylov_maxiter: semi-implicit linear solver (``"auto"``: SuperLU,
+            or PARDISO / AMG on large images when installed; see
+            :mod:`~torchsurf.osmosis.schemes`) and the tolerance and iteration limit of its
+            Krylov solvers (AMG, BiCGStab).
         canny_sigma, canny_high_quantile, canny_low_ratio: the edge detector of compact data when
             no edge mask is given (MATLAB-like automatic thresholds: high = quantile of the
             gradient magnitude, low = ratio * high).
@@ -70,7 +73,7 @@ class OsmosisParams:
     offset: float = 0.01
     thickening: int = 0
     h: float = 1.0
-    solver: str = "direct"
+    solver: str = "auto"
     krylov_rtol: float = 1e-10
     krylov_maxiter: int = 5000
     canny_sigma: float = 1.4142135623730951

@@ -7,15 +7,30 @@
   sparse non-symmetric solve per step and channel. ``I - tau A`` is a column diagonally
   dominant M-matrix, so mass and positivity hold for every ``tau > 0``.
 
-Solvers of the semi-implicit step: ``"direct"`` (default) -- SuperLU through scipy on the CPU
-(``torch.sparse.spsolve`` has no CPU kernel), with the minimum-degree ordering of ``A + A^T``
-(40 % less fill than COLAMD on the 5-point stencil) and diagonal pivots, which Gaussian
-elimination on a column diagonally dominant matrix keeps stable without row exchanges; the
-linear model's constant matrix is factored once per channel; the (image, channel) systems of a step
-are solved on ``torch.get_num_threads()`` threads. ``"bicgstab"`` -- torch BiCGStab
-(:func:`torchsurf.linalg.bicgstab`, Jacobi, warm start from ``u^k``) on the block-diagonal
-system of all channels, device-native but slow or non-convergent for the strongly varying
-``g`` of the non-linear model, and only as mass-conserving as its tolerance (spec §6.5).
+Solvers of the semi-implicit step (``solver``; :func:`select_solver` resolves it per system size):
+
+* ``"direct"`` -- an exact LU on the host (``torch.sparse.spsolve`` has no CPU kernel). SuperLU
+  through scipy, with the minimum-degree ordering of ``A + A^T`` (40 % less fill than COLAMD on
+  the 5-point stencil) and diagonal pivots, which Gaussian elimination on a column diagonally
+  dominant matrix keeps stable without row exchanges; the (image, channel) systems of a step run
+  on ``torch.get_num_threads()`` threads. From :data:`PARDISO_MIN_NODES` unknowns on CPU tensors,
+  MKL PARDISO when the optional pypardiso loads (:mod:`torchsurf.linalg.pardiso`: nested
+  dissection, one symbolic analysis for every system of the grid, ``torch.get_num_threads()``
+  MKL threads, one system at a time): its factorization grows more slowly and holds less fill.
+* ``"amg"`` -- BiCGStab preconditioned by classical AMG (optional pyamg,
+  :mod:`torchsurf.linalg.amg`) on ``(I - tau A) D_v``, warm start from ``u^k``, ``rtol``
+  relative residual: memory and time about linear in the pixels, for the linear model (on the
+  non-linear model's ``g ~ 1e7`` coefficients it stalls). Without pyamg, or on CUDA, it is
+  ``"direct"``.
+* ``"superlu"``, ``"pardiso"`` -- that LU at any size.
+* ``"auto"`` (default) -- ``"amg"`` for a constant (linear) model from :data:`AMG_MIN_NODES`
+  unknowns, otherwise ``"direct"``.
+* ``"bicgstab"`` -- torch BiCGStab (:func:`torchsurf.linalg.bicgstab`, Jacobi, warm start from
+  ``u^k``) on the block-diagonal system of all channels, device-native but slow or non-convergent
+  for the strongly varying ``g`` of the non-linear model, and only as mass-conserving as its
+  tolerance (spec §6.5).
+
+The linear model's constant matrix is factored (or its AMG hierarchy built) once per channel.
 
 Stopping rules (the per-item residual the loop compares with ``tol``): ``"steps"`` (a fixed
 number of steps, ``T / tau + 1`` as the authors' ``t = 0:tau:T``), ``"mse"`` (MSE of
@@ -26,6 +41,8 @@ number of steps, ``T / tau + 1`` as the authors' ``t = 0:tau:T``), ``"mse"`` (MS
 
 from __future__ import annotations
 
+import functools
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -35,10 +52,16 @@ from torch import Tensor
 
 from ..errors import InputError, StabilityError
 from ..linalg import add_diagonal, bicgstab, to_scipy
+from ..linalg.amg import AMGSolver, amg_available
+from ..linalg.pardiso import PardisoLU, pardiso_available
 from ..loop import Scheme, relative_change
 
 STOP_RULES = ("steps", "mse", "change", "relative")
-SOLVERS = ("direct", "bicgstab")
+SOLVERS = ("auto", "direct", "superlu", "pardiso", "amg", "bicgstab")
+#: unknowns per system from which ``"direct"`` uses PARDISO (when it loads) instead of SuperLU
+PARDISO_MIN_NODES = 100_000
+#: unknowns per system from which ``"auto"`` uses AMG for a constant model (when pyamg loads)
+AMG_MIN_NODES = 1_000_000
 
 
 def lu_factor(M, ordering: str = "MMD_AT_PLUS_A"):
@@ -49,6 +72,30 @@ def lu_factor(M, ordering: str = "MMD_AT_PLUS_A"):
     M = to_scipy(M) if isinstance(M, Tensor) else M
     return scipy.sparse.linalg.splu(M.tocsc(), permc_spec=ordering,
                                     diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+
+
+def select_solver(solver: str, n: int, constant: bool, device: torch.device) -> str:
+    """The backend of ``solver`` (module doc) for systems of ``n`` unknowns on ``device``:
+    ``"superlu"``, ``"pardiso"``, ``"amg"`` or ``"bicgstab"``. The optional CPU backends run only
+    on CPU tensors and when their package loads; otherwise ``"amg"`` falls back to ``"direct"``
+    and PARDISO to SuperLU (with a warning where one was asked for by name)."""
+    if solver not in SOLVERS:
+        raise InputError(f"solver must be one of {SOLVERS}, got {solver!r}")
+    if solver in ("bicgstab", "superlu"):
+        return solver
+    requested, cpu = solver, torch.device(device).type == "cpu"
+    if solver == "auto":
+        solver = "amg" if constant and n >= AMG_MIN_NODES else "direct"
+    if solver == "amg" and not (cpu and amg_available()):
+        solver = "direct"
+    if solver == "direct":
+        solver = "pardiso" if n >= PARDISO_MIN_NODES else "superlu"
+    if solver == "pardiso" and not (cpu and pardiso_available()):
+        solver = "superlu"
+    if requested in ("amg", "pardiso") and solver != requested:
+        warnings.warn(f"solver={requested!r} needs CPU tensors and {'pyamg' if requested == 'amg' else 'pypardiso'}"
+                      f": {solver} runs instead", stacklevel=3)
+    return solver
 
 
 def threaded(fn, jobs: list) -> list:
@@ -145,40 +192,74 @@ class SemiImplicitOsmosis(_OsmosisScheme):
 
     Args:
         model, u0, tau, stop, reference, offset: as :class:`ExplicitOsmosis` (any ``tau > 0``).
-        solver: ``"direct"`` or ``"bicgstab"`` (module doc).
-        rtol, maxiter: BiCGStab tolerance and iteration limit.
+        solver: one of :data:`SOLVERS` (module doc).
+        rtol, maxiter: tolerance and iteration limit of the Krylov solvers (AMG, BiCGStab).
+
+    Attributes:
+        backend: what runs the solves, ``"superlu"``, ``"pardiso"``, ``"amg"`` or ``"bicgstab"``.
     """
 
-    def __init__(self, model, u0, tau, stop="relative", reference=None, offset=0.0, solver: str = "direct",
+    def __init__(self, model, u0, tau, stop="relative", reference=None, offset=0.0, solver: str = "auto",
                  rtol: float = 1e-10, maxiter: int = 5000):
         super().__init__(model, u0, tau, stop, reference, offset)
-        if solver not in SOLVERS:
-            raise InputError(f"solver must be one of {SOLVERS}, got {solver!r}")
+        self.backend = select_solver(solver, model.flux.n, model.constant, u0.device)
         self.solver, self.rtol, self.maxiter = solver, float(rtol), int(maxiter)
-        self._factors: dict[tuple[int, int], object] = {}  # constant model: LU per (image, channel)
+        self._factors: dict[tuple[int, int], object] = {}  # constant model: rhs -> x per (image, channel)
+        self._pardiso: PardisoLU | None = None  # one analysis of the grid for every system
 
     def _system(self, c: Tensor, theta: Tensor) -> Tensor:
         return add_diagonal(self.model.flux.matrix(c, theta), 1.0, scale=-self.tau)
 
-    def _direct(self, flat: Tensor, c: Tensor, theta: Tensor, items: list[int]) -> Tensor:
-        """One SuperLU factor-and-solve per (image, channel), the systems of a step on threads."""
+    def _host_solver(self, M, b: int, ch: int, slot: int):
+        """``rhs -> x`` for the host matrix ``M`` of system ``(b, ch)``, the ``slot``-th of a step."""
+        if self.backend == "superlu":
+            return lu_factor(M).solve
+        if self.backend == "amg":  # v is the near-null vector of the drift part of A
+            return AMGSolver(M, self.model.v[b, ch].reshape(-1).cpu().numpy(), self.rtol, self.maxiter).solve
+        if not self.model.constant:  # one factor at a time, every system on one analysis
+            slot = 0
+        if self._pardiso is None:  # the analysis, and M factored into slot 0
+            systems = self.u0.shape[0] * self.u0.shape[1] if self.model.constant else 1
+            self._pardiso = PardisoLU(M, systems, torch.get_num_threads())
+            if slot:
+                self._pardiso.refactor(M.data, slot)
+        else:
+            self._pardiso.refactor(M.data, slot)
+        return functools.partial(self._pardiso.solve, slot=slot)
+
+    def _direct(self, flat: Tensor, u: Tensor, items: list[int]) -> Tensor:
+        """One host solve per (image, channel): SuperLU's on threads, PARDISO's and AMG's one
+        after the other (PARDISO threads inside)."""
+        coefficients = []
+        C = flat.shape[1]
+
         def solve(job: tuple[int, int]):
             b, ch = job
-            lu = self._factors.get(job)
-            if lu is None:
-                lu = lu_factor(self._system(c[b, ch], theta[b, ch]))
+            solver = self._factors.get(job)
+            if solver is None:
+                if not coefficients:
+                    coefficients.extend(self.model.coefficients(u))
+                c, theta = coefficients
+                solver = self._host_solver(self.model.flux.implicit_system(c[b, ch], theta[b, ch], self.tau),
+                                           b, ch, b * C + ch)
                 if self.model.constant:
-                    self._factors[job] = lu
-            return lu.solve(flat[b, ch].cpu().numpy())
+                    self._factors[job] = solver
+            return solver(flat[b, ch].cpu().numpy())  # AMG starts from u^k
 
-        jobs = [(b, ch) for b in items for ch in range(flat.shape[1])]
-        solutions = threaded(solve, jobs)
+        jobs = [(b, ch) for b in items for ch in range(C)]
+        if self.backend == "superlu":
+            if any(job not in self._factors for job in jobs):
+                coefficients.extend(self.model.coefficients(u))  # before the threads share it
+            solutions = threaded(solve, jobs)
+        else:
+            solutions = [solve(job) for job in jobs]
         out = flat.clone()
         for (b, ch), x in zip(jobs, solutions):
             out[b, ch] = torch.from_numpy(x).to(flat.device)
         return out
 
-    def _krylov(self, flat: Tensor, c: Tensor, theta: Tensor, items: list[int]) -> Tensor:
+    def _krylov(self, flat: Tensor, u: Tensor, items: list[int]) -> Tensor:
+        c, theta = self.model.coefficients(u)
         out = flat.clone()
         rhs = flat[items].reshape(-1)
         M = self._system(c[items].reshape(-1, c.shape[-1]), theta[items].reshape(-1, c.shape[-1]))
@@ -189,7 +270,6 @@ class SemiImplicitOsmosis(_OsmosisScheme):
     def step(self, state, active):
         u = state["u"]
         items = active.nonzero()[:, 0].tolist()
-        c, theta = self.model.coefficients(u)
         flat = u.reshape(u.shape[0], u.shape[1], -1)
-        solve = self._direct if self.solver == "direct" else self._krylov
-        return {"u": solve(flat, c, theta, items).reshape(u.shape)}
+        solve = self._krylov if self.backend == "bicgstab" else self._direct
+        return {"u": solve(flat, u, items).reshape(u.shape)}
