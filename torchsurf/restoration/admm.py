@@ -129,9 +129,9 @@ class RestorationScheme(Scheme):
         self.threshold = _per_mesh(self.params, "threshold", v)[self.eb]
         self.gram = gram_pattern(self.face_a, self.face_b, n_faces)
         self.corners = FaceCorners(self.faces, n_verts)
-        self.jump = JumpOperator(self.face_a, self.face_b, v.new_zeros(0), n_faces, Gather(self.face_a, n_faces),
-                                 Gather(self.face_b, n_faces))
-        self.edge_ends = (Gather(self.edges[:, 0], n_verts), Gather(self.edges[:, 1], n_verts))
+        self.jump = JumpOperator(self.face_a, self.face_b, v.new_zeros(0), n_faces, Gather(self.face_a),
+                                 Gather(self.face_b))
+        self.edge_ends = (Gather(self.edges[:, 0]), Gather(self.edges[:, 1]))
         self.vert_segments = Segments.of(self.vb, self.n_items)
         self.face_segments = Segments.of(self.fb, self.n_items)
         self.edge_segments = Segments.of(self.eb, self.n_items)  # edges are sorted, so by mesh
@@ -266,6 +266,7 @@ class RestorationScheme(Scheme):
             taken, step = self.armijo_steps(verts.detach(), grad.detach(), line, step, active)
             verts = verts - self.vert_segments.expand(taken) * grad
             frame = line.frame_at(self.face_segments.expand(taken))
+            del grad, line  # freed before the next step builds its own (0.2 GB at a million faces)
         return verts, step, frame
 
     def _energy(self, verts: torch.Tensor, normals_v: torch.Tensor, lengths: torch.Tensor, sharp: torch.Tensor

@@ -75,8 +75,7 @@ def jump_operator(verts: torch.Tensor, edges: torch.Tensor, face_a: torch.Tensor
 
     The lengths keep ``verts``' autograd graph; pass ``verts.detach()`` to freeze them.
     """
-    return JumpOperator(face_a, face_b, edge_lengths(verts, edges), n_faces, Gather(face_a, n_faces),
-                        Gather(face_b, n_faces))
+    return JumpOperator(face_a, face_b, edge_lengths(verts, edges), n_faces, Gather(face_a), Gather(face_b))
 
 
 def mc_penalty(t: torch.Tensor, a: torch.Tensor | float) -> torch.Tensor:

@@ -41,20 +41,19 @@ def inverse_length(sq: torch.Tensor) -> torch.Tensor:
 
 
 class Gather:
-    """Columns ``index`` of coordinate-major (3, N) data, as one flat ``index_select``.
+    """Columns ``index`` of coordinate-major (3, N) data: one ``torch.gather`` with the index
+    broadcast over the coordinates (as fast as a flat ``index_select``, without 3 index copies).
 
     Args:
-        index: (M,) long column indices into rows of length ``n``.
+        index: (M,) long column indices.
     """
 
-    def __init__(self, index: torch.Tensor, n: int):
-        self.m = index.shape[0]
-        offsets = torch.arange(3, device=index.device)[:, None] * n
-        self.flat = (index[None, :] + offsets).reshape(-1)
+    def __init__(self, index: torch.Tensor):
+        self.index = index[None, :].expand(3, -1)
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         """(3, M) columns of ``x`` (3, n)."""
-        return x.reshape(-1).index_select(0, self.flat).view(3, self.m)
+        return torch.gather(x, 1, self.index)
 
 
 @dataclass(frozen=True)
@@ -84,7 +83,7 @@ class FaceCorners:
     def __init__(self, faces: torch.Tensor, n_verts: int):
         self.n_faces, self.n_verts = faces.shape[0], n_verts
         self.corner_major = faces.t().reshape(-1)  # corner 0 of every face, then corner 1, corner 2
-        self.gather = Gather(self.corner_major, n_verts)
+        self.gather = Gather(self.corner_major)
 
     def corners(self, x: torch.Tensor) -> torch.Tensor:
         """(3, 3, F) ``x`` (3, V) at corner k of face f in ``[:, k, f]``."""
