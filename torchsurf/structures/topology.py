@@ -79,7 +79,7 @@ class Topology:
     # ---- edges ---------------------------------------------------------------------------
     @cached_property
     def _edge_unique(self):
-        """One stable sort of the 3F corner-edge keys gives edges, inverse, counts and the
+        """One stable sort of the 3F corner-edge keys gives the edges, their face counts and the
         corners grouped by edge (``order``, lower face first; edge ``e``'s run starts at
         ``start[e]``)."""
         f = self.faces
@@ -92,13 +92,12 @@ class Topology:
         del key
         first = torch.ones_like(sorted_key, dtype=torch.bool)
         torch.ne(sorted_key[1:], sorted_key[:-1], out=first[1:])
-        inverse = torch.empty_like(order).scatter_(0, order, torch.cumsum(first, 0).sub_(1))
         start = torch.nonzero(first).reshape(-1)
         uniq = sorted_key.index_select(0, start)
         counts = torch.diff(start, append=start.new_tensor([sorted_key.numel()]))
         lo = uniq // n
         edges = torch.stack([lo, uniq.sub_(lo * n)], dim=1)
-        return edges, inverse.reshape(-1, 3), counts, order, start
+        return edges, counts, order, start
 
     @cached_property
     def edges(self) -> torch.Tensor:
@@ -112,12 +111,14 @@ class Topology:
     @cached_property
     def face_edges(self) -> torch.Tensor:
         """(F, 3) long: index of the edge opposite each corner."""
-        return self._edge_unique[1]
+        _, _, order, start = self._edge_unique
+        first = torch.zeros_like(order, dtype=torch.bool).index_fill_(0, start, True)
+        return torch.empty_like(order).scatter_(0, order, torch.cumsum(first, 0).sub_(1)).view(-1, 3)
 
     @cached_property
     def edge_face_count(self) -> torch.Tensor:
         """(E,) long: number of faces incident to each edge (1 boundary, 2 interior)."""
-        return self._edge_unique[2]
+        return self._edge_unique[1]
 
     @cached_property
     def edge_corner_pairs(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -129,7 +130,7 @@ class Topology:
             (face of ``first`` < face of ``second``); same: (E2,) bool, the two faces run the
             edge in the same direction (their orientations disagree).
         """
-        _, _, counts, order, start = self._edge_unique
+        _, counts, order, start = self._edge_unique
         edge = torch.nonzero(counts >= 2).reshape(-1)
         s = start.index_select(0, edge)
         first, second = order.index_select(0, s), order.index_select(0, s + 1)
@@ -144,7 +145,7 @@ class Topology:
 
         Only the first two incidences are kept; non-manifold edges are rejected by validation.
         """
-        _, _, _, order, start = self._edge_unique
+        _, _, order, start = self._edge_unique
         edge, _, second, _ = self.edge_corner_pairs
         out = torch.full((self.n_edges, 2), -1, dtype=torch.long, device=self.device)
         out[:, 0] = order.index_select(0, start) // 3
@@ -424,7 +425,7 @@ class Topology:
             return torch.where(a < b, pos, pos + nb)
 
         succ = dart(target, neighbours.index_select(0, target) - origin)
-        _, _, _, order, start = self._edge_unique
+        _, _, order, start = self._edge_unique
         corner = order.index_select(0, start.index_select(0, be))  # opposite the edge, in its one face
         forward = next_corner(self.faces).reshape(-1).index_select(0, corner) == u
         along = torch.cat([forward, ~forward])  # the dart runs as its face does
