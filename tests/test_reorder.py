@@ -40,7 +40,7 @@ def test_reordered_equals_input_up_to_the_permutation(device):
     def problems(b):
         return [sorted((p.name, len(p.indices)) for p in rep.problems) for rep in b.reports]
 
-    assert problems(r) == problems(m) and problems(m)[1]  # the torus has holes and pinched vertices
+    assert problems(r) == problems(m) and problems(m)[1]  # the holed torus has pinched vertices
     assert _bandwidth(r) * 5 < _bandwidth(m)
 
 
