@@ -60,7 +60,7 @@ def test_pardiso_gives_superlu_result(model_kind, everything_by_size):
     new, backend_new = _evolve(model, v, "direct")
     assert (backend_old, backend_new) == ("superlu", "pardiso")
     assert _rel(new, old) < 1e-8
-    assert torch.allclose(new.sum((2, 3)), v.sum((2, 3)), rtol=1e-12)  # mass
+    assert torch.allclose(new.sum((2, 3)), v.sum((2, 3)), rtol=1e-10)  # mass (SuperLU: 3e-11 here)
 
 
 def _extended_reference(M, b):

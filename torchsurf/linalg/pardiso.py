@@ -1,8 +1,9 @@
 """Sparse LU by Intel MKL PARDISO (optional extra ``solvers``: pypardiso, which brings MKL; CPU).
 
 PARDISO orders by METIS nested dissection, which on a 2-D grid fills less than SuperLU's
-minimum degree and builds dense supernodes, factors them with BLAS-3 on MKL's threads, and
-refines each solve with extended-precision residuals (``iparm[8] = -REFINEMENT``). One
+minimum degree and builds dense supernodes, and factors them with BLAS-3 on MKL's threads. A
+matrix whose diagonal spreads over more than :data:`REFINE_SPREAD` (``max |a_ii| / min |a_ii|``)
+gets its solves refined with extended-precision residuals (``iparm[8] = -REFINEMENT``). One
 :class:`PardisoLU` keeps one symbolic analysis (ordering, supernodes) of a sparsity pattern and up
 to ``factors`` numeric factorizations of matrices with that pattern. The matrix type is "real,
 structurally symmetric" (``mtype = 1``: diagonal pivots, perturbed below 1e-13 relative, which a
@@ -22,9 +23,13 @@ import scipy.sparse
 
 from ..errors import InputError, SolverError
 
-#: refinement steps per solve; on the non-linear osmosis step (coefficients over 10 decades) one
-#: step leaves a 1e-7 relative error, two reach 1e-12 against an extended-precision reference
+#: refinement steps per solve of a widely spread matrix. Relative errors of the unrefined solve
+#: against an extended-precision reference on osmosis steps grow with the diagonal's spread:
+#: 1e-14 at 6e3, 1e-12 at 6e6, 5e-10 at 6e8, 2e-7 at 5e10 (non-linear osmosis, eps = 1e-7); one
+#: step still leaves 1e-7 there, two reach 3e-12
 REFINEMENT = 2
+#: diagonal spread from which solves are refined
+REFINE_SPREAD = 1e6
 #: iparm entries (1-based, as in MKL's documentation) set besides the refinement: user values,
 #: METIS ordering, pivot perturbation 1e-13, no scaling or matching, zero-based indices
 _IPARM = {1: 1, 2: 2, 10: 13, 11: 0, 13: 0, 35: 1}
@@ -92,8 +97,10 @@ class PardisoLU:
         self._iparm = np.zeros(64, dtype=np.int32)
         for i, value in _IPARM.items():
             self._iparm[i - 1] = value
-        self._iparm[7] = -REFINEMENT
         self._data: list[np.ndarray | None] = [None] * self.factors  # PARDISO reads A again in solves
+        self._refine = [0] * self.factors
+        rows = np.repeat(np.arange(self.n), np.diff(self._indptr))
+        self._diagonal = np.flatnonzero(rows == self._indices)
         self._run(11, 1, A.data)
         weakref.finalize(self, _call, lib, self._pt, self.factors, 1, -1, 0, None, None, None, self._iparm,
                          None, None, 1)  # phase -1 frees every factor and the analysis
@@ -110,6 +117,8 @@ class PardisoLU:
         if not 0 <= slot < self.factors or data.shape != self._indices.shape:
             raise InputError(f"slot must lie in [0, {self.factors}) and data be ({self._indices.size},)")
         self._data[slot] = np.ascontiguousarray(data, dtype=np.float64)
+        d = np.abs(self._data[slot][self._diagonal])
+        self._refine[slot] = REFINEMENT if d.size and d.max() > REFINE_SPREAD * d.min() else 0
         self._run(22, slot + 1, self._data[slot])
 
     def solve(self, b: np.ndarray, slot: int = 0) -> np.ndarray:
@@ -118,5 +127,6 @@ class PardisoLU:
             raise InputError(f"factor slot {slot} holds no factorization")
         b = np.ascontiguousarray(b, dtype=np.float64)
         x = np.empty_like(b)
+        self._iparm[7] = -self._refine[slot]
         self._run(33, slot + 1, self._data[slot], b, x)
         return x
