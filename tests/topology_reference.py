@@ -1,5 +1,6 @@
 """The topology, validation and OBJ parsing of torchsurf before issue 21 (Python loops, label
-propagation), kept verbatim as the reference the vectorised versions are tested against."""
+propagation), kept verbatim as the reference the vectorised versions are tested against (the
+Topology methods it did not change are inherited from the current class)."""
 
 from __future__ import annotations
 
@@ -10,37 +11,15 @@ import numpy as np
 import torch
 
 from torchsurf.errors import MeshError, MeshFileError, format_indices
+from torchsurf.structures import io
+from torchsurf.structures import topology as current
+from torchsurf.structures.topology import next_corner, prev_corner
 from torchsurf.structures.validation import DEGENERATE_AREA_RTOL, ERRORS, Problem, ValidationReport
 
-def next_corner(x: torch.Tensor) -> torch.Tensor:
-    """``x[:, (c + 1) % 3]`` for per-corner data ``x`` (F, 3, ...): a roll on ``x``'s device
-    (an index tensor would be copied from the host on every call)."""
-    return x.roll(-1, 1)
 
-
-def prev_corner(x: torch.Tensor) -> torch.Tensor:
-    """``x[:, (c + 2) % 3]`` for per-corner data ``x`` (F, 3, ...)."""
-    return x.roll(1, 1)
-
-
-class Topology:
-    """Cached connectivity of ``faces`` (F, 3) over ``n_verts`` packed vertices.
-
-    Args:
-        faces: (F, 3) long, packed vertex indices.
-        n_verts: total number of vertices.
-        vertex_ptr: (B+1,) long, mesh offsets into the vertices (``[0, n_verts]`` for one mesh).
-    """
-
-    def __init__(self, faces: torch.Tensor, n_verts: int, vertex_ptr: torch.Tensor | None = None):
-        self.faces = faces
-        self.n_verts = int(n_verts)
-        self.device = faces.device
-        if vertex_ptr is None:
-            vertex_ptr = torch.tensor([0, self.n_verts], device=faces.device)
-        self.vertex_ptr = vertex_ptr
-        #: per-topology caches of the operator layer (sparsity patterns, scatter indices)
-        self.cache: dict = {}
+class Topology(current.Topology):
+    """The old connectivity: the methods that issue 21 rewrote, as they were (the others are the
+    current class's, unchanged)."""
 
     # ---- edges ---------------------------------------------------------------------------
     @cached_property
@@ -62,15 +41,6 @@ class Topology:
         counts = torch.diff(start, append=start.new_tensor([key.numel()]))
         edges = torch.stack([uniq // self.n_verts, uniq % self.n_verts], dim=1)
         return edges, inverse.reshape(-1, 3), counts, order, start
-
-    @cached_property
-    def edges(self) -> torch.Tensor:
-        """(E, 2) long: unique undirected edges, ``i < j``, sorted."""
-        return self._edge_unique[0]
-
-    @property
-    def n_edges(self) -> int:
-        return self.edges.shape[0]
 
     @cached_property
     def face_edges(self) -> torch.Tensor:
@@ -97,18 +67,6 @@ class Topology:
         return out
 
     @cached_property
-    def face_adjacency(self) -> torch.Tensor:
-        """(F, 3) long: face across the edge opposite each corner, ``-1`` on the boundary."""
-        ef = self.edge_faces[self.face_edges]  # (F, 3, 2)
-        me = torch.arange(self.faces.shape[0], device=self.device)[:, None]
-        return torch.where(ef[..., 0] == me, ef[..., 1], ef[..., 0])
-
-    @cached_property
-    def is_boundary_edge(self) -> torch.Tensor:
-        """(E,) bool."""
-        return self.edge_face_count == 1
-
-    @cached_property
     def is_boundary_vertex(self) -> torch.Tensor:
         """(V,) bool: vertex on at least one boundary edge."""
         out = torch.zeros(self.n_verts, dtype=torch.bool, device=self.device)
@@ -125,10 +83,6 @@ class Topology:
         return 2 * e + (self.faces != self.edges[e, 0]).long()
 
     # ---- vertices ------------------------------------------------------------------------
-    @cached_property
-    def valence(self) -> torch.Tensor:
-        """(V,) long: number of edges at each vertex."""
-        return torch.bincount(self.edges.reshape(-1), minlength=self.n_verts)
 
     @cached_property
     def is_referenced(self) -> torch.Tensor:
@@ -149,55 +103,7 @@ class Topology:
         _, labels = connected_components(g, directed=False)
         return torch.as_tensor(labels, dtype=torch.long, device=self.device)
 
-    @cached_property
-    def n_components(self) -> int:
-        return int(self.components.max()) + 1 if self.n_verts else 0
-
     # ---- one-rings -----------------------------------------------------------------------
-    @cached_property
-    def _fans(self):
-        """Order the corners around each vertex by pointer doubling.
-
-        Corner ``(f,c)`` at vertex ``i`` spans the wedge ``j -> k`` (``j = faces[f,c+1]``,
-        ``k = faces[f,c+2]``); its successor is the corner at ``i`` whose wedge starts at ``k``.
-        Returns per corner its vertex, wedge ends and distance to the fan's end, and per vertex
-        the corner count and whether its fan is open.
-        """
-        f = self.faces
-        dev = f.device
-        n, nc = self.n_verts, f.numel()
-        vi = f.reshape(-1)
-        vj = next_corner(f).reshape(-1)
-        vk = prev_corner(f).reshape(-1)
-        key_j = vi * n + vj
-        order = torch.argsort(key_j)
-        sorted_key = key_j[order]
-        key_k = vi * n + vk
-        pos = torch.searchsorted(sorted_key, key_k).clamp(max=max(nc - 1, 0))
-        has_succ = sorted_key[pos] == key_k
-        succ = torch.where(has_succ, order[pos], torch.full_like(pos, -1))
-        has_pred = torch.zeros(nc, dtype=torch.bool, device=dev)
-        has_pred[succ[has_succ]] = True
-        corners_at = torch.bincount(vi, minlength=n)
-        # Open fans start at corners without predecessor; closed fans are cut at their lowest
-        # corner, which becomes the start.
-        starts = ~has_pred
-        open_vertex = torch.zeros(n, dtype=torch.bool, device=dev)
-        open_vertex[vi[starts]] = True
-        first = torch.full((n,), nc, dtype=torch.long, device=dev)
-        first.scatter_reduce_(0, vi, torch.arange(nc, device=dev), reduce="amin")
-        cut = (~open_vertex[vi]) & (torch.arange(nc, device=dev) == first[vi])
-        starts = starts | cut
-        succ = torch.where(has_succ & ~starts[succ.clamp(min=0)], succ, torch.full_like(succ, -1))
-        # Distance to the fan's end by pointer doubling.
-        dist = (succ >= 0).long()
-        ptr = succ.clone()
-        for _ in range(max(int(corners_at.max()) if n else 0, 1).bit_length() + 1):
-            live = ptr >= 0
-            nxt = ptr.clamp(min=0)
-            dist = torch.where(live, dist + dist[nxt] * live, dist)
-            ptr = torch.where(live, ptr[nxt], ptr)
-        return vi, vj, vk, dist, corners_at, open_vertex
 
     @cached_property
     def non_manifold_vertices(self) -> torch.Tensor:
@@ -225,30 +131,6 @@ class Topology:
         roots = label == torch.arange(f.numel(), device=self.device)
         fans = torch.bincount(f.reshape(-1)[roots], minlength=self.n_verts)
         return torch.nonzero(fans > 1).reshape(-1)
-
-    @cached_property
-    def one_rings(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """Vertex one-rings in cyclic (counter-clockwise) order, as CSR.
-
-        Returns:
-            ptr: (V+1,) long; ring of ``i`` is ``idx[ptr[i]:ptr[i+1]]``.
-            idx: (sum of ring sizes,) long neighbour indices. Interior rings are closed (last
-            neighbour adjacent to the first); boundary rings run from one boundary neighbour
-            to the other. Valid for manifold vertices only.
-        """
-        vi, vj, vk, dist, corners_at, open_vertex = self._fans
-        n = self.n_verts
-        size = corners_at + open_vertex.long()
-        ptr = torch.zeros(n + 1, dtype=torch.long, device=self.device)
-        ptr[1:] = torch.cumsum(size, 0)
-        # position of a corner in its fan = corners_at - 1 - distance to the end
-        position = corners_at[vi] - 1 - dist
-        idx = torch.empty(int(ptr[-1]), dtype=torch.long, device=self.device)
-        idx[ptr[vi] + position] = vj
-        last = dist == 0
-        last = last & open_vertex[vi]
-        idx[ptr[vi[last]] + corners_at[vi[last]]] = vk[last]
-        return ptr, idx
 
     # ---- boundary loops ------------------------------------------------------------------
     @cached_property
@@ -346,53 +228,11 @@ def validate(verts: torch.Tensor, topo, vertex_ptr: torch.Tensor,
     return reports
 
 
-def _logical_lines(text: str):
-    """(line number, line) pairs with backslash continuations joined."""
-    pending, start = "", 0
-    for lineno, line in enumerate(text.splitlines(), 1):
-        if not pending:
-            start = lineno
-        if line.rstrip().endswith("\\"):
-            pending += line.rstrip()[:-1] + " "
-            continue
-        yield start, pending + line
-        pending = ""
-    if pending:
-        yield start, pending
-
-
 def _read_obj(p: Path, triangulate: bool) -> tuple[np.ndarray, np.ndarray]:
-    verts, faces = [], []
+    """The old OBJ reader: decode the whole file, then the line-by-line parser (which the
+    vectorised reader keeps as its fallback)."""
     try:
         text = p.read_text(errors="strict")
     except UnicodeDecodeError as exc:
         raise MeshFileError(f"{p}: not a text OBJ file ({exc.reason} at byte {exc.start})") from None
-    for lineno, line in _logical_lines(text):
-        tok = line.split()
-        if not tok:
-            continue
-        if tok[0] == "v":
-            try:
-                verts.append([float(t) for t in tok[1:4]])
-            except ValueError:
-                raise MeshFileError(f"{p}:{lineno}: unreadable vertex line {line.strip()!r}") from None
-            if len(verts[-1]) != 3:
-                raise MeshFileError(f"{p}:{lineno}: vertex line has {len(verts[-1])} coordinates, "
-                                    f"expected 3 (truncated file?)")
-        elif tok[0] == "f":
-            try:
-                idx = [int(t.split("/")[0]) for t in tok[1:]]
-            except ValueError:
-                raise MeshFileError(f"{p}:{lineno}: unreadable face line {line.strip()!r}") from None
-            if len(idx) < 3:
-                raise MeshFileError(f"{p}:{lineno}: face has {len(idx)} vertices (truncated file?)")
-            # OBJ is 1-based; negative indices count back from the last vertex read so far.
-            idx = [i - 1 if i > 0 else len(verts) + i for i in idx]
-            if len(idx) > 3 and not triangulate:
-                raise MeshError("non_triangular_faces",
-                                f"{p}:{lineno}: face with {len(idx)} vertices; pass triangulate=True "
-                                f"to fan-triangulate polygons", [len(faces)])
-            faces.extend([idx[0], idx[m], idx[m + 1]] for m in range(1, len(idx) - 1))
-    if not verts and not faces:
-        raise MeshFileError(f"{p}: no vertices or faces found; not an OBJ mesh")
-    return np.asarray(verts, dtype=np.float64).reshape(-1, 3), np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    return io._read_obj_lines(p, text, triangulate)
