@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from torchsurf.errors import MeshError, MeshFileError, format_indices
+from torchsurf.errors import MeshFileError, format_indices
 from torchsurf.structures import io
 from torchsurf.structures import topology as current
 from torchsurf.structures.topology import next_corner, prev_corner
