@@ -13,13 +13,19 @@ to give our iterate. Beside them: the thesis's MATLAB times (Table 6.2) and the 
 Octave on this kind of machine (shared/bench/osmosis-peers.md).
 
 Part 2 (``--part large``): the same case scaled up (bilinear image, nearest band) to
-``--sizes`` (default 960x720, 1920x1440, 2560x1920), run to convergence (mean absolute change
+``--sizes`` (default 960x720, 1280x960, 1920x1440, 2560x1920), run to convergence (mean absolute change
 1e-3) by the default ``solver="auto"`` (PARDISO for the non-linear model, AMG-BiCGStab for the
 linear one, when installed) and by the old path (``solver="superlu"``, up to ``--old_max``
 pixels), each in its own process: CPU seconds (all threads), wall seconds, peak resident memory,
 steps, the ratio new / old, and the largest relative difference ``max|new - old| / max|old|``.
 Then the fitted exponent of CPU seconds per step against pixels for each path.
-Usage: ``python scripts/bench_osmosis.py [--quick] [--threads 1] [--part case|large|all]``.
+
+Part 3 (``--part accuracy``): the first step's system of channel 0 at 640 x 480 and at the sizes
+the old path runs, solved by SuperLU, PARDISO and (linear model) AMG, each against SuperLU's
+solution refined with long-double residuals (the exact solution to double precision): the
+non-linear model's ``g`` up to 1e7 spreads the matrix over ten decades, so the old path itself
+is only good to about 1e-10 to 1e-7 there, which bounds what "new - old" can show.
+Usage: ``python scripts/bench_osmosis.py [--quick] [--threads 1] [--part case|large|accuracy|all]``.
 """
 
 from __future__ import annotations
@@ -143,14 +149,46 @@ def run_job(spec: dict) -> None:
                       "peak_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6}))
 
 
-def measure(model: str, solver: str, width: int, height: int, threads: int, tmp: str) -> dict:
-    """:func:`run_job` in a fresh process (its own peak memory); the result image's path under ``out``."""
+def step_accuracy(spec: dict) -> None:
+    """One semi-implicit step's system (first step, first channel) solved by SuperLU and by each
+    optional backend, against the SuperLU solution refined with long-double residuals; prints JSON."""
+    from torchsurf.linalg.amg import AMGSolver, amg_available
+    from torchsurf.linalg.pardiso import PardisoLU, pardiso_available
+    from torchsurf.osmosis import build_model
+    from torchsurf.osmosis.images import positive
+    from torchsurf.osmosis.schemes import lu_factor
+
+    torch.set_num_threads(spec["threads"])
+    _, f, band = scaled_case(spec["width"], spec["height"])
+    params = load_params(PRESETS[spec["model"]])
+    v = positive(f, params.offset)
+    model = build_model(v, ~band, params)
+    c, theta = model.coefficients(v)
+    M = model.flux.implicit_system(c[0, 0], theta[0, 0], params.tau)
+    b = v[0, 0].reshape(-1).numpy()
+    lu = lu_factor(M)
+    solutions = {"superlu": lu.solve(b)}
+    if pardiso_available():
+        solutions["pardiso"] = PardisoLU(M).solve(b)
+    if amg_available() and model.constant:
+        solutions["amg"] = AMGSolver(M, b, params.krylov_rtol).solve(b)
+    data, x = M.data.astype(np.longdouble), solutions["superlu"].astype(np.longdouble)
+    for _ in range(4):  # refinement with residuals in long double: the exact solution to double precision
+        residual = b - np.add.reduceat(data * x[M.indices], M.indptr[:-1])
+        x = x + lu.solve(residual.astype(np.float64))
+    x = x.astype(np.float64)
+    print(json.dumps({k: float(np.abs(s - x).max() / np.abs(x).max()) for k, s in solutions.items()}))
+
+
+def measure(model: str, solver: str, width: int, height: int, threads: int, tmp: str, job: str = "--job") -> dict:
+    """:func:`run_job` (or, ``job="--accuracy"``, :func:`step_accuracy`) in a fresh process (its
+    own peak memory); the result image's path under ``out``."""
     spec = {"model": model, "solver": solver, "width": width, "height": height, "threads": threads,
             "out": os.path.join(tmp, f"{model}-{solver}-{width}x{height}.npy")}
-    proc = subprocess.run([sys.executable, __file__, "--job", json.dumps(spec)], capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, __file__, job, json.dumps(spec)], capture_output=True, text=True)
     if proc.returncode != 0:
         return {"error": (proc.stderr.strip().splitlines() or ["?"])[-1][:120], "out": None}
-    return {**json.loads(proc.stdout.strip().splitlines()[-1]), "out": spec["out"]}
+    return {**json.loads(proc.stdout.strip().splitlines()[-1]), "out": spec["out"] if job == "--job" else None}
 
 
 def fit_exponent(pixels: list[int], seconds: list[float]) -> float:
@@ -194,11 +232,22 @@ def bench_large(sizes: list[tuple[int, int]], old_max: int, threads: int) -> Non
                           f"{fit_exponent(pixels, seconds):.2f} ({len(pixels)} sizes)")
 
 
+def bench_accuracy(sizes: list[tuple[int, int]], threads: int) -> None:
+    print("\none step's system (first step, channel 0) against SuperLU refined with long-double residuals: "
+          "max relative error")
+    for model in PRESETS:
+        for width, height in sizes:
+            r = measure(model, "", width, height, threads, "", job="--accuracy")
+            r.pop("out")
+            print(f"{model:9s} {width:>5d}x{height:<4d} " + "   ".join(f"{k} {v:.1e}" if isinstance(v, float) else
+                                                              f"{k} {v}" for k, v in r.items()), flush=True)
+
+
 def main() -> None:
-    if len(sys.argv) == 3 and sys.argv[1] == "--job":
-        return run_job(json.loads(sys.argv[2]))
-    args = parse_args(__doc__, part=(str, "all", "case, large or all"),
-                      sizes=(str, "960x720,1920x1440,2560x1920", "large image sizes WxH, comma-separated"),
+    if len(sys.argv) == 3 and sys.argv[1] in ("--job", "--accuracy"):
+        return (run_job if sys.argv[1] == "--job" else step_accuracy)(json.loads(sys.argv[2]))
+    args = parse_args(__doc__, part=(str, "all", "case, large, accuracy or all"),
+                      sizes=(str, "960x720,1280x960,1920x1440,2560x1920", "large image sizes WxH, comma-separated"),
                       old_max=(int, 1920 * 1440, "largest pixel count run by the old SuperLU path"))
     from torchsurf.linalg.amg import amg_available
     from torchsurf.linalg.pardiso import pardiso_available
@@ -212,10 +261,12 @@ def main() -> None:
         for preset in PRESETS.values():
             bench_model(f, band, load_params(preset))
         print(f"\nthesis Table 6.2 (MATLAB, 2.1 GHz laptop, its smaller cases): {THESIS_TABLE_6_2}")
+    sizes = [(320, 240), (640, 480)] if args.quick else \
+        [tuple(int(x) for x in s.split("x")) for s in args.sizes.split(",")]
     if args.part in ("large", "all"):
-        sizes = [(320, 240), (640, 480)] if args.quick else \
-            [tuple(int(x) for x in s.split("x")) for s in args.sizes.split(",")]
         bench_large(sizes, args.old_max, args.threads)
+    if args.part in ("accuracy", "all"):
+        bench_accuracy([(640, 480)] + [s for s in sizes if s[0] * s[1] <= args.old_max], args.threads)
 
 
 if __name__ == "__main__":

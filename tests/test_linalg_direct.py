@@ -316,7 +316,16 @@ def test_pardiso_lu_bad_input():
         pardiso.PardisoLU(M[:, :-1].tocsr())
     with pytest.raises(InputError, match="square float64 CSR"):
         pardiso.PardisoLU(M.astype(np.float32))
+    no_diagonal = sp.csr_matrix(M - sp.diags(M.diagonal()))
+    no_diagonal.eliminate_zeros()
+    no_diagonal.sort_indices()
+    with pytest.raises(InputError, match="every diagonal entry"):
+        pardiso.PardisoLU(no_diagonal)
     lu = pardiso.PardisoLU(M)
+    with pytest.raises(InputError, match="b must be"):
+        lu.solve(np.ones(M.shape[0] + 1))
+    with pytest.raises(InputError, match="slot"):
+        lu.solve(np.ones(M.shape[0]), 1)
     with pytest.raises(InputError, match="slot"):
         lu.refactor(M.data, 1)
     with pytest.raises(InputError, match="slot"):

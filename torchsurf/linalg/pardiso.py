@@ -101,6 +101,8 @@ class PardisoLU:
         self._refine = [0] * self.factors
         rows = np.repeat(np.arange(self.n), np.diff(self._indptr))
         self._diagonal = np.flatnonzero(rows == self._indices)
+        if self._diagonal.size != self.n:
+            raise InputError(f"PARDISO needs every diagonal entry stored ({self._diagonal.size} of {self.n} are)")
         self._run(11, 1, A.data)
         weakref.finalize(self, _call, lib, self._pt, self.factors, 1, -1, 0, None, None, None, self._iparm,
                          None, None, 1)  # phase -1 frees every factor and the analysis
@@ -123,9 +125,11 @@ class PardisoLU:
 
     def solve(self, b: np.ndarray, slot: int = 0) -> np.ndarray:
         """``A^-1 b`` for ``b (n,)`` with the factor in ``slot``."""
-        if self._data[slot] is None:
+        if not 0 <= slot < self.factors or self._data[slot] is None:
             raise InputError(f"factor slot {slot} holds no factorization")
         b = np.ascontiguousarray(b, dtype=np.float64)
+        if b.shape != (self.n,):
+            raise InputError(f"b must be ({self.n},), got {b.shape}")
         x = np.empty_like(b)
         self._iparm[7] = -self._refine[slot]
         self._run(33, slot + 1, self._data[slot], b, x)

@@ -58,9 +58,13 @@ from ..loop import Scheme, relative_change
 
 STOP_RULES = ("steps", "mse", "change", "relative")
 SOLVERS = ("auto", "direct", "superlu", "pardiso", "amg", "bicgstab")
-#: unknowns per system from which ``"direct"`` uses PARDISO (when it loads) instead of SuperLU
+#: unknowns per system from which ``"direct"`` uses PARDISO (when it loads) instead of SuperLU.
+#: Factor + solve of one non-linear step's system, 1 thread: 0.15 s against 0.32 s at 76,800
+#: pixels, 0.8 s against 1.95 s at 307,200; loading MKL costs 1 s once per process.
 PARDISO_MIN_NODES = 100_000
-#: unknowns per system from which ``"auto"`` uses AMG for a constant model (when pyamg loads)
+#: unknowns per system from which ``"auto"`` uses AMG for a constant model (when pyamg loads):
+#: a constant model keeps a factor per channel; a 1920 x 1440 RGB run peaks at 8.5 GB with
+#: PARDISO's three factors (60.6 s CPU) against 3.3 GB with AMG (72.6 s; SuperLU 135.7 s, 10.3 GB).
 AMG_MIN_NODES = 1_000_000
 
 
