@@ -14,7 +14,7 @@ from torchsurf.linalg import add_diagonal, to_scipy
 from torchsurf.linalg import amg as amg_module
 from torchsurf.linalg import pardiso as pardiso_module
 from torchsurf.loop import run
-from torchsurf.osmosis import LinearOsmosis, NonlinearOsmosis, OsmosisParams, SemiImplicitOsmosis
+from torchsurf.osmosis import LinearOsmosis, NonlinearOsmosis, OsmosisParams, SemiImplicitOsmosis, evolve
 
 needs_pardiso = pytest.mark.skipif(not pardiso_module.pardiso_available(), reason="pypardiso / MKL not installed")
 needs_amg = pytest.mark.skipif(not amg_module.amg_available(), reason="pyamg not installed")
@@ -145,6 +145,10 @@ def test_fallback_to_superlu_when_the_extras_are_absent(extras_absent, everythin
             with pytest.warns(UserWarning, match=f"solver='{solver}' needs"):
                 new, backend = _evolve(model, v, solver, steps=2)
             assert backend == "superlu" and torch.equal(new, old)
+    params = OsmosisParams(model="linear", T=2000.0)
+    assert evolve(v, v, active, params, progress=False).report()["backend"] == "superlu"
+    assert evolve(v, v, active, params.replace(scheme="explicit", tau=0.1, T=0.2),
+                  progress=False).report()["backend"] is None
     with pytest.raises(InputError, match="needs pypardiso"):
         pardiso_module.PardisoLU(scipy.sparse.identity(4, format="csr"))
     with pytest.raises(InputError, match="needs pyamg"):

@@ -23,16 +23,21 @@ class OsmosisResult:
             ``quantize(image)``).
         run: the loop's :class:`~torchsurf.loop.RunResult` (state ``"u"`` still offset).
         params: the parameters used.
+        backend: what solved the semi-implicit steps (``"superlu"``, ``"pardiso"``, ``"amg"``,
+            ``"bicgstab"``; ``None`` for the explicit scheme).
     """
 
     image: Tensor
     run: RunResult
     params: OsmosisParams
+    backend: str | None = None
 
     def report(self) -> dict:
-        """JSON-ready summary: parameters, steps per image, stop reason, seconds, residuals."""
+        """JSON-ready summary: parameters, solver backend, steps per image, stop reason, seconds,
+        residuals."""
         r = self.run
-        return {"params": asdict(self.params), "steps": r.iterations.tolist(), "stop_reason": r.stop_reason,
+        return {"params": asdict(self.params), "backend": self.backend, "steps": r.iterations.tolist(),
+                "stop_reason": r.stop_reason,
                 "converged": r.converged.tolist(), "seconds": r.elapsed,
                 "residuals": [[float(x) for x in row] for row in r.history.residuals.T]}
 
@@ -66,4 +71,4 @@ def evolve(u0: Tensor, v: Tensor, active: Tensor | None, params: OsmosisParams, 
                                      params.krylov_rtol, params.krylov_maxiter)
     tol = 0.0 if params.stop == "steps" else params.tol
     result = run(scheme, max_iter=params.max_steps, tol=tol, progress=progress, time_budget=time_budget)
-    return OsmosisResult(result.state["u"] - params.offset, result, params)
+    return OsmosisResult(result.state["u"] - params.offset, result, params, getattr(scheme, "backend", None))
