@@ -11,7 +11,7 @@ from torchsurf.ops import face_normals, normal_jump_operator
 from torchsurf.ops.geometry import rowdot
 from torchsurf.restoration.admm import Problem, RestorationScheme
 from torchsurf.restoration.energy import (
-    firm_threshold,
+    firm_threshold_scale,
     interior_edges,
     jump_operator,
     mc_penalty,
@@ -47,8 +47,9 @@ def msae(v, v_gt, f):
 @pytest.mark.parametrize("r, expected", [(0.1, 0.0), (0.8, 0.4), (1.0, 1.0), (1.5, 1.5)])
 def test_firm_threshold_spec_values(r, expected, device):
     direction = torch.tensor([[0.6, 0.0, 0.8]], dtype=torch.float64, device=device)
-    t = firm_threshold(r * direction, torch.tensor([3.0], dtype=torch.float64, device=device),
-                       torch.tensor([2.0], dtype=torch.float64, device=device))
+    point = r * direction
+    t = firm_threshold_scale(point.norm(dim=1), torch.tensor([3.0], dtype=torch.float64, device=device),
+                             torch.tensor([2.0], dtype=torch.float64, device=device))[:, None] * point
     assert t.device == direction.device and torch.allclose(t, expected * direction, atol=1e-12)
 
 
@@ -59,8 +60,8 @@ def test_firm_threshold_is_the_prox_by_brute_force():
     for r in radii:
         objective = mc_penalty(grid, a) + alpha / 2 * (grid - r) ** 2  # along r's direction
         best = grid[objective.argmin()]
-        t = firm_threshold(torch.stack([r, 0 * r, 0 * r])[None], torch.tensor([alpha]), torch.tensor([a]))
-        assert abs(float(t[0, 0]) - float(best)) < 2e-5
+        t = firm_threshold_scale(r[None], torch.tensor([alpha]), torch.tensor([a])) * r
+        assert abs(float(t[0]) - float(best)) < 2e-5
 
 
 def test_mc_penalty_is_c1_with_plateau_one():

@@ -34,7 +34,14 @@ from ..linalg.segments import Segments
 from ..loop import Scheme, relative_change
 from ..ops.assembly import Pattern, entry_pattern
 from ..structures.meshes import Meshes
-from .energy import JumpOperator, firm_threshold_scale, interior_edges, restoration_energy, sharp_edge_mask
+from .energy import (
+    JumpOperator,
+    firm_threshold_scale,
+    interior_edges,
+    jump_operator,
+    restoration_energy,
+    sharp_edge_mask,
+)
 from .params import RestorationParams
 from .vstep import FaceCorners, FaceFrame, Gather, SearchLine, dot, normal_term_gradient
 
@@ -129,8 +136,7 @@ class RestorationScheme(Scheme):
         self.threshold = _per_mesh(self.params, "threshold", v)[self.eb]
         self.gram = gram_pattern(self.face_a, self.face_b, n_faces)
         self.corners = FaceCorners(self.faces, n_verts)
-        self.jump = JumpOperator(self.face_a, self.face_b, v.new_zeros(0), n_faces, Gather(self.face_a),
-                                 Gather(self.face_b))
+        self.jump = jump_operator(v.detach(), self.edges, self.face_a, self.face_b, n_faces)
         self.edge_ends = (Gather(self.edges[:, 0]), Gather(self.edges[:, 1]))
         self.vert_segments = Segments.of(self.vb, self.n_items)
         self.face_segments = Segments.of(self.fb, self.n_items)

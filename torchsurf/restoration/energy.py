@@ -86,26 +86,22 @@ def mc_penalty(t: torch.Tensor, a: torch.Tensor | float) -> torch.Tensor:
 
 
 def firm_threshold_scale(norm: torch.Tensor, alpha: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-    """(E,) factor taking each point ``r`` of norm ``norm`` (E,) to :func:`firm_threshold` ``(r)``."""
+    """Multivariate firm thresholding as a factor: the minimiser over ``t`` of
+    ``phi(|t|; a) + alpha/2 |t - r|²`` is ``scale * r`` for points ``r`` of norm ``norm``.
+
+    Requires ``alpha > a`` (strong convexity, thesis condition 2.22). The scale is ``0`` for
+    ``|r| <= sqrt(2a)/alpha``, ``1`` for ``|r| >= sqrt(2/a)``, and
+    ``(alpha - sqrt(2a) / |r|) / (alpha - a)`` in between.
+
+    Args:
+        norm: (E,) ``|r|``; alpha, a: (E,) positive.
+    Returns:
+        (E,).
+    """
     nu = alpha / (alpha - a)
     zeta = torch.sqrt(2 * a) / (alpha - a)
     scale = (nu - zeta / norm.clamp(min=torch.finfo(norm.dtype).tiny)).clamp(0, 1)
     return torch.where(norm > 0, scale, 0.0)
-
-
-def firm_threshold(r: torch.Tensor, alpha: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-    """Minimiser of ``phi(|t|; a) + alpha/2 |t - r|²`` per row (multivariate firm thresholding).
-
-    Requires ``alpha > a`` (strong convexity, thesis condition 2.22). The result is ``0`` for
-    ``|r| <= sqrt(2a)/alpha``, ``r`` for ``|r| >= sqrt(2/a)``, and
-    ``(alpha |r| - sqrt(2a)) / (alpha - a) * r / |r|`` in between.
-
-    Args:
-        r: (E, 3) points; alpha, a: (E,) positive.
-    Returns:
-        (E, 3).
-    """
-    return firm_threshold_scale(r.norm(dim=1), alpha, a)[:, None] * r
 
 
 def sharp_edge_mask(normals: torch.Tensor, face_a: torch.Tensor, face_b: torch.Tensor,
