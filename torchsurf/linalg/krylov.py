@@ -197,8 +197,8 @@ def cg(A, B: torch.Tensor, x0: torch.Tensor | None = None, rtol: float = 1e-10,
             or a callable R -> M^-1 R on (n, k) blocks (M SPD).
         raise_on_fail: raise :class:`SolverError` when a column misses its tolerance.
         groups: optional (n,) long block index of every row, in ``[0, G)``, or the
-            :class:`~torchsurf.linalg.segments.Segments` of contiguous blocks (segment sums,
-            the fast path); the tolerances and the result's per-column fields then hold per
+            :class:`~torchsurf.linalg.segments.Segments` of contiguous blocks (sorted groups
+            become that: sums bit-identical to each block's alone); the tolerances and the result's per-column fields then hold per
             (group, column): ``iterations``, ``residuals`` and ``converged`` are (G, k).
 
     Returns:
@@ -285,7 +285,7 @@ def _reductions(pb: _Problem, groups):
                 return U.new_zeros(n_groups, U.shape[1]).index_add_(0, groups, U * V)
 
             return dot, lambda s: s[groups]
-        groups = Segments.of(groups, int(groups.max()) + 1 if groups.numel() else 0)
+        groups = Segments(torch.bincount(groups))  # sorted, as just checked: contiguous blocks
     if groups.n_rows != pb.B.shape[0]:
         raise InputError(f"groups cover {groups.n_rows} rows, B has {pb.B.shape[0]}")
     # the same sums for a block alone and in a batch (Segments.sum); one group's scalars broadcast

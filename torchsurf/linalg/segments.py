@@ -41,17 +41,18 @@ class Segments:
         chunks = (lengths + CHUNK - 1) // CHUNK  # (B,) chunks per segment
         padded = chunks * CHUNK
         self.n_padded = int(padded.sum())
-        # row r of item b goes to row r + shift_b of the padded layout
-        shift = (torch.cumsum(padded, 0) - padded) - (torch.cumsum(lengths, 0) - lengths)
-        self.destination = (torch.arange(self.n_rows, device=lengths.device)
-                            + torch.repeat_interleave(shift, lengths, output_size=self.n_rows))
-        # chunk c of item b goes to column c of row b of a (B, most chunks) table
-        self.width = max(int(chunks.max()) if self.n_items else 0, 1)
-        start = torch.cumsum(chunks, 0) - chunks
-        n_chunks = int(chunks.sum())
-        owner = torch.repeat_interleave(torch.arange(self.n_items, device=lengths.device), chunks,
-                                        output_size=n_chunks)
-        self.chunk_destination = owner * self.width + torch.arange(n_chunks, device=lengths.device) - start[owner]
+        if self.n_items != 1:  # the scatters of a batch; one item pads its rows in place
+            # row r of item b goes to row r + shift_b of the padded layout
+            shift = (torch.cumsum(padded, 0) - padded) - (torch.cumsum(lengths, 0) - lengths)
+            self.destination = (torch.arange(self.n_rows, device=lengths.device)
+                                + torch.repeat_interleave(shift, lengths, output_size=self.n_rows))
+            # chunk c of item b goes to column c of row b of a (B, most chunks) table
+            self.width = max(int(chunks.max()) if self.n_items else 0, 1)
+            start = torch.cumsum(chunks, 0) - chunks
+            n_chunks = int(chunks.sum())
+            owner = torch.repeat_interleave(torch.arange(self.n_items, device=lengths.device), chunks,
+                                            output_size=n_chunks)
+            self.chunk_destination = owner * self.width + torch.arange(n_chunks, device=lengths.device) - start[owner]
 
     @classmethod
     def of(cls, index: torch.Tensor, n_items: int) -> Segments:

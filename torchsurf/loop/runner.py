@@ -137,9 +137,13 @@ def _per_item(x: Optional[Tensor], n_items: int, what: str, name: str) -> Option
 def _check_finite(state: State, layout: _Layout, active_by_device: "_OnDevice", n_items: int,
                   iteration: int) -> None:
     """Raise :class:`NonFiniteError` naming keys and items if an active item's rows are NaN/inf."""
+    # A NaN or inf anywhere makes its tensor's sum non-finite: one sync, and the per-item scan
+    # only then (or when a finite sum overflows float32).
     floating = [t for t in state.values() if t.is_floating_point() or t.is_complex()]
-    if floating and bool(torch.isfinite(torch.stack([t.detach().sum().abs().float().to(floating[0].device) for t in floating])).all()):
-        return  # a NaN or inf anywhere makes its tensor's sum non-finite: scan per item only then
+    if floating:
+        sums = torch.stack([t.detach().sum().abs().float().to(floating[0].device) for t in floating])
+        if bool(torch.isfinite(sums).all()):
+            return
     flags = []
     keys = []
     for key, t in state.items():
