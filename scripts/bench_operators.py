@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from benchkit import parse_args
+from benchkit import copy_bandwidth, parse_args
 
 from torchsurf.linalg import SparseMatrix, add_diagonal, cg, to_scipy
 from torchsurf.ops import cotmatrix, massmatrix, stiffness_and_mass, vertex_areas
@@ -51,14 +51,6 @@ def median_time(fn, repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return float(np.median(times))
-
-
-def copy_bandwidth(n_bytes: int = 512 * 2**20) -> float:
-    """GB/s of a numpy array copy, counting read + write."""
-    src = np.ones(n_bytes // 8)
-    dst = np.empty_like(src)
-    t = median_time(lambda: np.copyto(dst, src), 5)
-    return 2 * n_bytes / t / 1e9
 
 
 def bench_assembly(n: int, repeats: int) -> None:

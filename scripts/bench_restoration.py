@@ -63,7 +63,7 @@ class ReferenceScheme(RestorationScheme):
     def armijo_steps(self, verts, grad, line, step, active):
         p = self.p0
         start = self.vstep_energy(verts, self._z)
-        gsq = self.vert_segments.sum((grad * grad).sum(0))[0]
+        gsq = self.vert_segments.sum((grad * grad).sum(0))
         trial_step = torch.minimum(2 * step, torch.full_like(step, p.step_max))
         pending = active & (gsq > 0)
         taken = torch.zeros_like(step)

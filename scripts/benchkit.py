@@ -33,12 +33,14 @@ def data_dir() -> Path:
 
 
 def copy_bandwidth(n_bytes: int = 512 * 2**20, repeats: int = 5) -> float:
-    """GB/s of the fastest of ``repeats`` copies of an ``n_bytes`` array, counting read + write."""
+    """GB/s of a numpy array copy of ``n_bytes``, counting read + write: the median of
+    ``repeats`` copies after one warm-up."""
     src = np.ones(n_bytes // 8)
     dst = np.empty_like(src)
-    best = float("inf")
+    np.copyto(dst, src)
+    times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         np.copyto(dst, src)
-        best = min(best, time.perf_counter() - t0)
-    return 2 * n_bytes / best / 1e9
+        times.append(time.perf_counter() - t0)
+    return 2 * n_bytes / float(np.median(times)) / 1e9
