@@ -69,36 +69,43 @@ def vertex_pattern(topo: Topology) -> Pattern:
     """(V, V) pattern of diagonal + both half-edges of every edge.
 
     Source layout: ``V`` diagonal values, then the ``2E`` half-edge slots (slot ``2e`` is entry
-    ``(edges[e,0], edges[e,1])``, slot ``2e+1`` the transposed entry). Built by counting, not by
-    sorting all ``V + 2E`` keys: row ``r`` holds its lower entries, the diagonal, then its upper
-    entries; the sorted edge list already orders the upper ones.
+    ``(edges[e,0], edges[e,1])``, slot ``2e+1`` the transposed entry). Built by counting on the
+    host, not by sorting all ``V + 2E`` keys: row ``r`` holds its lower entries, the diagonal,
+    then its upper entries; the sorted edge list is already the upper triangle's CSR, and
+    scipy's CSR-to-CSC conversion (a counting sort in C) orders the lower ones (0.32 -> 0.05 s
+    at 1.31M faces against torch's stable sort and scatters).
     """
     def make():
-        n, dev = topo.n_verts, topo.device
-        lo, hi = topo.edges[:, 0], topo.edges[:, 1]
-        n_edges = lo.numel()
-        nnz = n + 2 * n_edges
-        n_up = torch.bincount(lo, minlength=n)
-        n_lo = torch.bincount(hi, minlength=n)
-        row_start = torch.cumsum(n_up + n_lo + 1, 0) - (n_up + n_lo + 1)
-        indices = torch.zeros(2, nnz, dtype=torch.long, device=dev)
-        rows, cols = indices[0], indices[1]
-        torch.cumsum(rows.index_fill_(0, row_start[1:], 1), 0, out=rows)
-        perm = torch.empty_like(cols)
-        ar_e = torch.arange(n_edges, device=dev)
-        ar_v = torch.arange(n, device=dev)
-        # every write below runs through ascending positions (cache-friendly): the upper entries
-        # in edge order, the lower ones in order of their row, then the diagonal
-        pos_up = ar_e + (row_start + n_lo + 1 - (torch.cumsum(n_up, 0) - n_up)).index_select(0, lo)
-        # lower entries of row hi, ordered by lo (a stable sort on int32 keys: twice as fast)
-        by_hi = torch.argsort(hi.to(torch.int32) if n <= 2**31 - 1 else hi, stable=True)
-        pos_lo = ar_e + (row_start - (torch.cumsum(n_lo, 0) - n_lo)).index_select(0, hi.index_select(0, by_hi))
-        pos_diag = row_start + n_lo
-        for pos, c, src in ((pos_up, hi, n + 2 * ar_e), (pos_lo, lo.index_select(0, by_hi), n + 2 * by_hi + 1),
-                            (pos_diag, ar_v, ar_v)):
-            cols.index_copy_(0, pos, c)
-            perm.index_copy_(0, pos, src)
-        return Pattern(SparsityPattern(indices, (n, n)), perm)
+        from scipy.sparse import csr_matrix
+
+        n = topo.n_verts
+        edges = topo.edges.cpu().numpy()
+        lo, hi = edges[:, 0], edges[:, 1]
+        n_edges = lo.size
+        ar_e = np.arange(n_edges)
+        n_up = np.bincount(lo, minlength=n)
+        up_ptr = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(n_up, out=up_ptr[1:])
+        csc = csr_matrix((ar_e, hi, up_ptr), shape=(n, n)).tocsc()  # column hi: its edges by lo
+        n_lo = np.diff(csc.indptr)
+        row_ptr = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(n_up + n_lo + 1, out=row_ptr[1:])
+        pos_diag = row_ptr[:-1] + n_lo
+        indices = np.empty((2, row_ptr[-1]), dtype=np.int64)
+        rows, cols = indices
+        perm = np.empty(row_ptr[-1], dtype=np.int64)
+        rows.fill(0)
+        rows[row_ptr[1:-1]] = 1
+        np.cumsum(rows, out=rows)
+        # every write runs through ascending positions: upper entries in edge order, lower ones
+        # in order of their row, then the diagonal
+        pos_up = ar_e + (pos_diag + 1 - up_ptr[:-1])[lo]
+        pos_lo = ar_e + np.repeat(row_ptr[:-1] - csc.indptr[:-1], n_lo)
+        cols[pos_up], perm[pos_up] = hi, n + 2 * ar_e
+        cols[pos_lo], perm[pos_lo] = csc.indices, n + 2 * csc.data + 1
+        cols[pos_diag] = perm[pos_diag] = np.arange(n)
+        return Pattern(SparsityPattern(torch.from_numpy(indices).to(topo.device), (n, n)),
+                       torch.from_numpy(perm).to(topo.device))
 
     return _cached(topo, "vertex_pattern", make)
 
@@ -108,9 +115,9 @@ def symmetric_vertex_pattern(topo: Topology) -> Pattern:
     one value per edge (both half-edge entries read it)."""
     def make():
         p = vertex_pattern(topo)
-        n = topo.n_verts
-        perm = torch.minimum(p.perm, (p.perm + n) >> 1)  # diagonal slots stay, slot n + 2e(+1) -> n + e
-        return Pattern(p.sparsity, perm)
+        perm = p.perm.cpu().numpy()
+        half = (perm + topo.n_verts) >> 1  # diagonal slots stay, slot n + 2e(+1) -> n + e
+        return Pattern(p.sparsity, torch.from_numpy(np.minimum(perm, half, out=half)).to(topo.device))
 
     return _cached(topo, "symmetric_vertex_pattern", make)
 

@@ -114,6 +114,34 @@ def _double_areas(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     return out
 
 
+def _edge_mesh(edges: torch.Tensor, vertex_ptr: torch.Tensor) -> torch.Tensor:
+    """(E,) long: mesh of each edge."""
+    return torch.searchsorted(vertex_ptr, edges[:, 0].contiguous(), right=True) - 1
+
+
+def _degenerate_faces(verts: torch.Tensor, faces: torch.Tensor, edges: torch.Tensor, vertex_ptr: torch.Tensor,
+                      face_ptr: torch.Tensor) -> torch.Tensor:
+    """(k,) long, ascending: faces whose area is at most ``DEGENERATE_AREA_RTOL`` times their
+    mesh's squared mean edge length."""
+    area2 = _double_areas(verts, faces)
+    lo, hi = torch.aminmax(verts, dim=0)
+    # every mean edge length is at most the batch's bounding-box diagonal: only where a face
+    # falls below that bound (twice over, against rounding) are the edge lengths needed
+    if not bool((area2 <= 4 * DEGENERATE_AREA_RTOL * ((hi - lo) ** 2).sum()).any()):
+        return torch.zeros(0, dtype=torch.long, device=faces.device)
+    n_meshes = vertex_ptr.numel() - 1
+    x = verts.T.contiguous()
+    edge_len = sum((x[k].index_select(0, edges[:, 0]) - x[k].index_select(0, edges[:, 1])) ** 2
+                   for k in range(3)).sqrt_()
+    edge_mesh = _edge_mesh(edges, vertex_ptr)
+    mean_len = torch.zeros(n_meshes, dtype=verts.dtype, device=verts.device).index_add_(0, edge_mesh, edge_len)
+    mean_len = mean_len / torch.bincount(edge_mesh, minlength=n_meshes).clamp(min=1)
+    face_mesh = torch.repeat_interleave(torch.arange(n_meshes, device=faces.device), face_ptr.diff(),
+                                        output_size=faces.shape[0])
+    thresh = 2 * DEGENERATE_AREA_RTOL * mean_len.index_select(0, face_mesh) ** 2
+    return torch.nonzero(area2 <= thresh).reshape(-1)
+
+
 def validate(verts: torch.Tensor, topo: Topology, vertex_ptr: torch.Tensor,
              face_ptr: torch.Tensor) -> list[ValidationReport]:
     """Report defects of every mesh of a packed batch (arrays already passed :func:`check_arrays`).
@@ -129,19 +157,8 @@ def validate(verts: torch.Tensor, topo: Topology, vertex_ptr: torch.Tensor,
     n_meshes = vertex_ptr.numel() - 1
     found: dict[str, tuple[torch.Tensor, torch.Tensor, str]] = {}  # name -> (global idx, ptr, noun)
 
-    verts = verts.detach()
-    area2 = _double_areas(verts, faces)
-    e = topo.edges
-    x = verts.T.contiguous()
-    edge_len = sum((x[k].index_select(0, e[:, 0]) - x[k].index_select(0, e[:, 1])) ** 2 for k in range(3)).sqrt_()
-    edge_mesh = torch.searchsorted(vertex_ptr, e[:, 0].contiguous(), right=True) - 1
-    mean_len = torch.zeros(n_meshes, dtype=verts.dtype, device=verts.device).index_add_(0, edge_mesh, edge_len)
-    mean_len = mean_len / torch.bincount(edge_mesh, minlength=n_meshes).clamp(min=1)
-    face_mesh = torch.repeat_interleave(torch.arange(n_meshes, device=faces.device), face_ptr.diff(),
-                                        output_size=faces.shape[0])
-    thresh = 2 * DEGENERATE_AREA_RTOL * mean_len.index_select(0, face_mesh) ** 2
-    found["degenerate_faces"] = (torch.nonzero(area2 <= thresh).reshape(-1), face_ptr, "zero-area faces")
-
+    found["degenerate_faces"] = (_degenerate_faces(verts.detach(), faces, topo.edges, vertex_ptr, face_ptr),
+                                 face_ptr, "zero-area faces")
     found["non_manifold_edges"] = (torch.nonzero(topo.edge_face_count > 2).reshape(-1), None,
                                    "non-manifold edges (more than two faces)")
     found["non_manifold_vertices"] = (topo.non_manifold_vertices, vertex_ptr,
@@ -158,6 +175,7 @@ def validate(verts: torch.Tensor, topo: Topology, vertex_ptr: torch.Tensor,
         if idx.numel() == 0:
             continue
         if ptr is None:  # edges: local index = position among the mesh's edges
+            edge_mesh = _edge_mesh(topo.edges, vertex_ptr)
             mesh = edge_mesh[idx]
             edge_ptr = torch.searchsorted(edge_mesh, torch.arange(n_meshes + 1, device=idx.device))
             local = idx - edge_ptr[mesh]
