@@ -139,10 +139,10 @@ def test_edge_prox_matches_brute_force(p):
 @pytest.mark.parametrize("p, v, gam", [(1.8, (0.09608, -0.005218), 5.0), (1.8, (0.3739, -0.02889), 5.0),
                                        (1.8, (0.2893, -0.0002108), 50.0), (1.2, (1.311, 0.134), 0.5)])
 def test_edge_prox_polishes_every_basin(p, v, gam):
-    """Inputs where the lowest sample lies outside the global minimiser's basin (the other branch of
-    the stationarity curve at p = 1.8, the bisector end instead of a narrow basin of the upper branch
-    at p = 1.2): polishing only the lowest sample ended 0.05-1 % above the minimum; edge_prox polishes
-    the lowest sample of each family."""
+    """Inputs where the lowest sample of an earlier, polar sampling lay outside the global
+    minimiser's basin (the other branch of the stationarity curve at p = 1.8, the bisector end
+    instead of a narrow basin of the upper branch at p = 1.2): polishing only that sample ended
+    0.05-1 % above the minimum."""
     assert_prox_is_global(np.array([v]), np.array([gam]), p)
 
 

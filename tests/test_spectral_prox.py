@@ -1,0 +1,68 @@
+"""The M-ADMM edge prox against the one it replaced (``prox_oracle.old_edge_prox``: ~50 samples of
+the stationarity curve and three 8-step Newton polishes per edge), on random inputs and on the
+inputs an M-ADMM run hands it."""
+
+import pytest
+import torch
+from prox_oracle import old_edge_prox
+
+from torchsurf.ops import mesh_graph
+from torchsurf.spectral import laplacian_eigenpairs, psi
+from torchsurf.spectral import admm as admm_module
+from torchsurf.spectral.admm import ADMMScheme
+from torchsurf.spectral.examples import three_lobes
+from torchsurf.spectral.prox import edge_energy, edge_prox
+from torchsurf.spectral.subspace import append_orthonormal
+from torchsurf.structures import Meshes
+
+
+def energy(z, v1, v2, gamma, p):
+    return edge_energy(*z, p, p / (p - 1)) + 0.5 * gamma * ((z[0] - v1) ** 2 + (z[1] - v2) ** 2)
+
+
+@pytest.mark.parametrize("p", [1.2, 1.5, 1.8])
+def test_prox_matches_the_old_prox_on_random_inputs(p):
+    """Over 3000 inputs (|v| 0.01-2, gamma in {0.5, 5, 50, 160}): the new minimum is at most 1e-7
+    above the old one (measured: 6e-9; over 2e4 inputs at p = 1.8 a basin the new sampling misses
+    can cost up to 2e-4, so one such input is allowed up to 1e-3), and where the two energies agree
+    to 1e-9 the minimisers agree to 1e-7 |v| (measured: 1e-8)."""
+    gen = torch.Generator().manual_seed(int(p * 10))
+    n = 3000
+    mag = 10 ** (torch.rand(n, generator=gen, dtype=torch.float64) * 2.3 - 2)
+    v1, v2 = (torch.randn(2, n, generator=gen, dtype=torch.float64) * mag).unbind()
+    gamma = torch.tensor([0.5, 5.0, 50.0, 160.0], dtype=torch.float64)[torch.randint(4, (n,), generator=gen)]
+    pt = torch.full((n,), p, dtype=torch.float64)
+    new, old = edge_prox(v1, v2, gamma, pt), old_edge_prox(v1, v2, gamma, pt)
+    e_new, e_old = energy(new, v1, v2, gamma, pt), energy(old, v1, v2, gamma, pt)
+    excess = (e_new - e_old) / e_old
+    assert int((excess > 1e-7).sum()) <= 1 and float(excess.max()) < 1e-3
+    same = excess.abs() < 1e-9
+    dz = torch.maximum((new[0] - old[0]).abs(), (new[1] - old[1]).abs()) / torch.maximum(v1.abs(), v2.abs())
+    assert float(dz[same].max()) < 1e-7
+
+
+def test_prox_matches_the_old_prox_on_admm_inputs(monkeypatch):
+    """The inputs of 30 M-ADMM iterations (three lobes, 642 vertices, p = 1.2, warm start = the
+    previous g2): new and old prox agree to 1e-7 max |v| on every edge (measured: 5e-9)."""
+    v, f, _ = three_lobes(3)
+    g = mesh_graph(Meshes([v], [f]), "cotan")
+    f2 = laplacian_eigenpairs(g, 2)[1][:, 1]
+    ones = torch.ones(g.n_verts, dtype=torch.float64)
+    basis = append_orthonormal(ones[:, None][:, :0], ones, g.vertex_batch, 1)
+    seen = []
+
+    def record(*args, **kw):
+        seen.append(args)
+        return edge_prox(*args, **kw)
+
+    monkeypatch.setattr(admm_module, "edge_prox", record)
+    scheme = ADMMScheme(g, torch.tensor([1.2], dtype=torch.float64), basis, psi(f2, 1.2), residual_balancing=True)
+    state = scheme.init()
+    for _ in range(30):
+        state = scheme.step(state, None)
+    worst = 0.0
+    for v1, v2, gamma, p, z0 in seen[::5]:
+        new, old = edge_prox(v1, v2, gamma, p, z0), old_edge_prox(v1, v2, gamma, p, z0)
+        scale = float(torch.maximum(v1.abs(), v2.abs()).max())
+        worst = max(worst, max(float((a - b).abs().max()) for a, b in zip(new, old)) / scale)
+    assert worst < 1e-7, worst
