@@ -13,7 +13,7 @@ from topology_reference import validate as old_validate
 from torchsurf.errors import MeshError
 from torchsurf.ops.assembly import entry_pattern, vertex_pattern
 from torchsurf.structures import Meshes, grid, icosphere, torus
-from torchsurf.structures.topology import WALK_MAX_CORNERS, Topology
+from torchsurf.structures.topology import WALK_MAX_CORNERS, Topology, _stable_key_order
 from torchsurf.structures.validation import validate
 
 ATTRS = ("edges", "face_edges", "edge_face_count", "edge_faces", "face_adjacency", "is_boundary_edge",
@@ -152,6 +152,13 @@ def test_boundary_loops_at_a_pinched_vertex_raise():
     with pytest.raises(MeshError) as err:
         t.boundary_loops
     assert err.value.problem == "non_manifold_vertices" and err.value.indices == [0]
+
+
+def test_key_order_is_a_stable_sort(device):
+    g = torch.Generator().manual_seed(3)
+    lo, hi = torch.randint(0, 40, (2, 5000), generator=g)  # many equal keys: stability shows
+    want = torch.sort(lo * 40 + hi, stable=True)[1]
+    assert torch.equal(_stable_key_order(lo.to(device), hi.to(device), 40).cpu(), want)
 
 
 def test_vertex_pattern_equals_a_sorted_pattern(device):

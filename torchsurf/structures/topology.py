@@ -40,12 +40,37 @@ def prev_corner(x: torch.Tensor) -> torch.Tensor:
     return x.roll(1, 1)
 
 
+def _corner_in_face(k: torch.Tensor) -> torch.Tensor:
+    """``c`` of flat corner indices ``k = 3f + c``."""
+    # k // 3 by a multiply-shift, exact below 2**31: integer division is slower on the CPU
+    return k - 3 * ((k * 2863311531) >> 33 if k.numel() and int(k.max()) < 2**31 else k // 3)
+
+
+def _prev_corner_flat(k: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+    """Flat corner ``3f + (c+2)%3`` of flat corners ``k = 3f + c``."""
+    return (c == 0).long().mul_(3).add_(k).sub_(1)
+
+
 def _other_corners(k: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Flat corner indices ``3f + (c+1)%3`` and ``3f + (c+2)%3`` of flat corners ``k = 3f + c``."""
-    # k // 3 by a multiply-shift, exact below 2**31: integer division is ~4x slower on the CPU
-    f = (k * 2863311531) >> 33 if k.numel() and int(k.max()) < 2**31 else k // 3
-    c = k - 3 * f
-    return (c == 2).long().mul_(-3).add_(k).add_(1), (c == 0).long().mul_(3).add_(k).sub_(1)
+    c = _corner_in_face(k)
+    return (c == 2).long().mul_(-3).add_(k).add_(1), _prev_corner_flat(k, c)
+
+
+def _stable_key_order(lo: torch.Tensor, hi: torch.Tensor, n: int) -> torch.Tensor:
+    """(N,) long: the stable ascending order of the keys ``(lo, hi)`` (N,) in ``[0, n)``."""
+    count = lo.numel()
+    if lo.device.type != "cpu" or max(count, n) >= 2**31:
+        return torch.sort(lo * n + hi, stable=True)[1]
+    from scipy.sparse import csr_matrix
+
+    # LSD radix sort: a stable counting sort by hi, then one by lo, each scipy's CSR-to-CSC
+    # conversion (in C) of a matrix with one entry per row: 0.07 s for 3.9M keys against 0.16 s
+    # for torch's stable sort of lo * n + hi
+    rows = np.arange(count + 1, dtype=np.int32)
+    by_hi = csr_matrix((rows[:-1], hi.to(torch.int32).numpy(), rows), shape=(count, n)).tocsc().indices
+    lo_by_hi = lo.to(torch.int32).numpy()[by_hi]
+    return torch.from_numpy(csr_matrix((by_hi, lo_by_hi, rows), shape=(count, n)).tocsc().data).long()
 
 
 def _doubling_min(key: torch.Tensor, succ: torch.Tensor, steps: int) -> torch.Tensor:
@@ -81,15 +106,21 @@ class Topology:
     def _edge_unique(self):
         """One stable sort of the 3F corner-edge keys gives the edges, their face counts and the
         corners grouped by edge (``order``, lower face first; edge ``e``'s run starts at
-        ``start[e]``)."""
+        ``start[e]``); ``descending`` (3F,) bool: the edge opposite each corner runs from its larger
+        vertex in that face."""
         f = self.faces
         n = self.n_verts
-        key = torch.empty_like(f)
+        lo, hi = torch.empty_like(f), torch.empty_like(f)
+        descending = torch.empty_like(f, dtype=torch.bool)
         for c in range(3):  # column by column: temporaries of F, not 3F, entries
             i, j = f[:, (c + 1) % 3], f[:, (c + 2) % 3]  # ends of the edge opposite corner c
-            torch.minimum(i, j, out=key[:, c]).mul_(n).add_(torch.maximum(i, j))
-        sorted_key, order = torch.sort(key.reshape(-1), stable=True)
-        del key
+            torch.minimum(i, j, out=lo[:, c])
+            torch.maximum(i, j, out=hi[:, c])
+            torch.gt(i, j, out=descending[:, c])
+        lo, hi = lo.view(-1), hi.view(-1)
+        order = _stable_key_order(lo, hi, n)
+        sorted_key = lo.mul_(n).add_(hi).index_select(0, order)
+        del lo, hi
         first = torch.ones_like(sorted_key, dtype=torch.bool)
         torch.ne(sorted_key[1:], sorted_key[:-1], out=first[1:])
         start = torch.nonzero(first).reshape(-1)
@@ -97,7 +128,7 @@ class Topology:
         counts = torch.diff(start, append=start.new_tensor([sorted_key.numel()]))
         lo = uniq // n
         edges = torch.stack([lo, uniq.sub_(lo * n)], dim=1)
-        return edges, counts, order, start
+        return edges, counts, order, start, descending.reshape(-1)
 
     @cached_property
     def edges(self) -> torch.Tensor:
@@ -111,7 +142,7 @@ class Topology:
     @cached_property
     def face_edges(self) -> torch.Tensor:
         """(F, 3) long: index of the edge opposite each corner."""
-        _, _, order, start = self._edge_unique
+        _, _, order, start, _ = self._edge_unique
         first = torch.zeros_like(order, dtype=torch.bool).index_fill_(0, start, True)
         return torch.empty_like(order).scatter_(0, order, torch.cumsum(first, 0).sub_(1)).view(-1, 3)
 
@@ -130,13 +161,11 @@ class Topology:
             (face of ``first`` < face of ``second``); same: (E2,) bool, the two faces run the
             edge in the same direction (their orientations disagree).
         """
-        _, counts, order, start = self._edge_unique
+        _, counts, order, start, descending = self._edge_unique
         edge = torch.nonzero(counts >= 2).reshape(-1)
         s = start.index_select(0, edge)
         first, second = order.index_select(0, s), order.index_select(0, s + 1)
-        flat = self.faces.reshape(-1)
-        # the edge opposite corner c runs from faces[f, c+1]: compare those starts
-        same = flat.index_select(0, _other_corners(first)[0]) == flat.index_select(0, _other_corners(second)[0])
+        same = descending.index_select(0, first) == descending.index_select(0, second)
         return edge, first, second, same
 
     @cached_property
@@ -145,7 +174,7 @@ class Topology:
 
         Only the first two incidences are kept; non-manifold edges are rejected by validation.
         """
-        _, _, order, start = self._edge_unique
+        _, _, order, start, _ = self._edge_unique
         edge, _, second, _ = self.edge_corner_pairs
         out = torch.full((self.n_edges, 2), -1, dtype=torch.long, device=self.device)
         out[:, 0] = order.index_select(0, start) // 3
@@ -212,7 +241,7 @@ class Topology:
         return int(self.components.max()) + 1 if self.n_verts else 0
 
     # ---- fans (orientation-free) ---------------------------------------------------------
-    def _dart_successors(self) -> tuple[torch.Tensor, torch.Tensor]:
+    def _dart_successors(self, oriented: bool) -> tuple[torch.Tensor, torch.Tensor]:
         """Successor of every dart, the step of an orientation-free walk around a vertex.
 
         Dart ``2q + t`` leaves the corner at endpoint ``t`` (0: ``faces[f, d+1]``, 1:
@@ -221,7 +250,9 @@ class Topology:
         are paired, as in :attr:`edge_faces`) and leaves through that face's other edge at the
         vertex; a dart crossing a boundary edge, or a third face of a non-manifold edge, has
         no successor and points to itself. The darts of a vertex thus form one chain or cycle
-        per fan, walked in either direction.
+        per fan, walked in either direction. With ``oriented`` (no paired edge runs the same way
+        in both its faces) only the odd darts are linked, each to an odd dart: those of the walk
+        that follows the face orientation; the even darts point to themselves.
 
         Returns:
             succ: (6F,) long; paired: (3F,) bool, the edge opposite the corner has a face across.
@@ -232,6 +263,9 @@ class Topology:
         succ = torch.arange(2 * nc, dtype=dtype, device=self.device)
         same = same.to(dtype)
         for q, p in ((first, second), (second, first)):
+            if oriented:
+                succ.index_copy_(0, 2 * q + 1, (2 * _prev_corner_flat(p, _corner_in_face(p)) + 1).to(dtype))
+                continue
             p_next, p_prev = _other_corners(p)
             # endpoint 0 of q is endpoint 0 of p when both faces run the edge the same way; the
             # vertex at endpoint 0 in p leaves through the edge opposite p+2 (endpoint 1 there),
@@ -251,19 +285,26 @@ class Topology:
 
         Orientation-free: corners at a vertex are linked across every shared edge (its two
         lowest faces) and a vertex is manifold when its corners form one linked group. Each
-        vertex walks its darts from one corner (a fan's end where it has one); fans with more
-        than :data:`WALK_MAX_CORNERS` corners are counted by pointer doubling instead.
+        vertex walks its darts from one corner (a fan's end where it has one; on consistently
+        oriented faces the end a walk along the orientation starts from, so only half the darts
+        are linked); fans with more than :data:`WALK_MAX_CORNERS` corners are counted by
+        pointer doubling instead.
         """
         f = self.faces
         dev, n = self.device, self.n_verts
-        succ, paired = self._dart_successors()
         corner_vertex = f.reshape(-1)
         corners_at = torch.bincount(corner_vertex, minlength=n)
+        big = corners_at > WALK_MAX_CORNERS
+        has_big = bool(big.any())
+        oriented = not has_big and not bool(self.edge_corner_pairs[3].any())
+        succ, paired = self._dart_successors(oriented)
         start = torch.zeros(n, dtype=torch.long, device=dev)
         start.index_copy_(0, corner_vertex, torch.arange(f.numel(), device=dev))
         # prefer a fan's end: a corner beside an edge with no face across
         q = torch.nonzero(~paired).reshape(-1)
-        ends = torch.cat(_other_corners(q))
+        # the corner after an open edge starts a walk along the orientation; the one before it
+        # ends that walk
+        ends = _other_corners(q)[0] if oriented else torch.cat(_other_corners(q))
         start.index_copy_(0, corner_vertex.index_select(0, ends), ends)
         walk = torch.nonzero((corners_at > 0) & (corners_at <= WALK_MAX_CORNERS)).reshape(-1)
         k = start.index_select(0, walk)
@@ -291,8 +332,7 @@ class Topology:
                 break
         bad = torch.zeros(n, dtype=torch.bool, device=dev)
         bad.index_copy_(0, walk, size < corners_at.index_select(0, walk))
-        big = corners_at > WALK_MAX_CORNERS
-        if bool(big.any()):
+        if has_big:
             bad |= self._fans_by_doubling(succ, big, corners_at) > 1
         return torch.nonzero(bad).reshape(-1)
 
@@ -425,7 +465,7 @@ class Topology:
             return torch.where(a < b, pos, pos + nb)
 
         succ = dart(target, neighbours.index_select(0, target) - origin)
-        _, _, order, start = self._edge_unique
+        _, _, order, start, _ = self._edge_unique
         corner = order.index_select(0, start.index_select(0, be))  # opposite the edge, in its one face
         forward = next_corner(self.faces).reshape(-1).index_select(0, corner) == u
         along = torch.cat([forward, ~forward])  # the dart runs as its face does
