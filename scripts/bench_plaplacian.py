@@ -16,20 +16,42 @@ M-PGD runs with Armijo backtracking, renormalisation (``alpha = 1``) and the p =
 preconditioner. M-ADMM runs from the thesis's ``beta = 5`` with residual balancing: on meshes this
 fine the fixed ``beta = 5`` moves so little per iteration (relative change 2e-5) that the stop
 rule fires after 3 iterations at the start's RMSR. The batched and the one-at-a-time eigenvalues
-agree to the printed difference. Usage:
-``python scripts/bench_plaplacian.py [--quick] [--threads N] [--tol T]``.
+agree to the printed difference.
+
+``--part prox``: the per-edge prox on the inputs M-ADMM hands it (three lobes, ``--level``
+icosphere subdivisions, 10,242 vertices at 5; p = 1.2 from psi_p of the p = 2 f2, residual
+balancing), iterations 1, 10 and 50: CPU microseconds per edge of the library's prox beside the one
+it replaced (``tests/prox_oracle.py``, the same inputs in the same run), and their largest
+difference. ``--part segment``: ``torchsurf segment --k 3`` (the preset) on the three-lobe mesh
+at each ``--level``, in a child process at one thread: CPU and wall seconds, iterations, and the
+fraction of vertices in their true lobe (best relabelling). Usage:
+``python scripts/bench_plaplacian.py [--part batch|prox|segment|all] [--level 5] [--quick] [--threads N] [--tol T]``.
 """
 
 from __future__ import annotations
 
+import itertools
+import json
+import resource
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
+import numpy as np
 import torch
 from benchkit import parse_args
 
 from torchsurf.ops import mesh_graph
-from torchsurf.spectral import laplacian_eigenpairs, p_eigenpairs, psi
-from torchsurf.structures import Meshes, icosphere
+from torchsurf.spectral import admm, laplacian_eigenpairs, p_eigenpairs, psi
+from torchsurf.spectral.examples import three_lobes
+from torchsurf.spectral.prox import edge_energy, edge_prox
+from torchsurf.spectral.subspace import append_orthonormal
+from torchsurf.structures import Meshes, icosphere, write_mesh
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from prox_oracle import old_edge_prox  # noqa: E402  (the replaced prox, kept as the tests' oracle)
 
 P, N_MESHES, TIMED = 1.5, 4, 20
 CAPS = {"M-PGD": 1000, "M-ADMM": 1000}
@@ -61,8 +83,8 @@ def compare(graphs, starts: list[torch.Tensor], kw: dict, max_iter: int, tol: fl
     return sec_b, sum(s for s, _ in singles), batched, [r for _, r in singles]
 
 
-def main() -> None:
-    args = parse_args(__doc__, tol=(float, 1e-4, "stop rule (relative change)"))
+def batch(args) -> None:
+    """Batched against one-at-a-time M-PGD and M-ADMM (the module docstring)."""
     graphs = mesh_graph(meshes(3 if args.quick else 5), weights="kernel")
     tic = time.perf_counter()
     f2 = psi(laplacian_eigenpairs(graphs, 2)[1][:, 1], P)
@@ -86,6 +108,91 @@ def main() -> None:
               f"{sec_s:.2f} s (ratio {sec_s / sec_b:.2f}x); iterations {its_b} / {its_s}, all converged {conv}; "
               f"lambda_Rp {[round(float(x), 7) for x in batched.lam_rp[:, 1]]}, max batched - single {diff:.1e}; "
               f"RMSR {[float(f'{x:.2e}') for x in batched.rmsr[:, 1]]}")
+
+def admm_prox_inputs(level: int, iterations: tuple[int, ...]) -> tuple[int, list]:
+    """The prox inputs ``(v1, v2, gamma, p, z0)`` of the given M-ADMM iterations (three lobes)."""
+    v, f, _ = three_lobes(level)
+    g = mesh_graph(Meshes([v], [f]), "cotan")
+    f2 = laplacian_eigenpairs(g, 2)[1][:, 1]
+    ones = torch.ones(g.n_verts, dtype=torch.float64)
+    basis = append_orthonormal(ones[:, None][:, :0], ones, g.vertex_batch, 1)
+    seen = []
+
+    def record(*a, **kw):
+        seen.append(a)
+        return edge_prox(*a, **kw)
+
+    admm.edge_prox = record
+    try:
+        scheme = admm.ADMMScheme(g, torch.tensor([1.2], dtype=torch.float64), basis, psi(f2, 1.2),
+                                 residual_balancing=True)
+        state = scheme.init()
+        for _ in range(max(iterations)):
+            state = scheme.step(state, None)
+    finally:
+        admm.edge_prox = edge_prox
+    return g.n_verts, [seen[i - 1] for i in iterations]
+
+
+def timed(fn, *a):
+    c, w = time.process_time(), time.perf_counter()
+    out = fn(*a)
+    return out, time.process_time() - c, time.perf_counter() - w
+
+
+def prox(args) -> None:
+    """The library's prox beside the one it replaced, on M-ADMM's inputs."""
+    its = (1, 10) if args.quick else (1, 10, 50)
+    n, cases = admm_prox_inputs(args.level, its)
+    print(f"prox on M-ADMM inputs, three lobes ({n} vertices, {cases[0][0].shape[0]} edges), p = 1.2")
+    for it, (v1, v2, gamma, p, z0) in zip(its, cases):
+        m = v1.shape[0]
+        new, cn, wn = timed(edge_prox, v1, v2, gamma, p, z0)
+        old, co, wo = timed(old_edge_prox, v1, v2, gamma, p, z0)
+        scale = float(torch.maximum(v1.abs(), v2.abs()).max())
+        diff = max(float((a - b).abs().max()) for a, b in zip(new, old)) / scale
+        q = p / (p - 1)
+        e_new, e_old = (edge_energy(*z, p, q) + 0.5 * gamma * ((z[0] - v1) ** 2 + (z[1] - v2) ** 2) for z in (new, old))
+        print(f"  iteration {it}: us per edge CPU new {cn / m * 1e6:.2f}, old {co / m * 1e6:.2f} ({co / cn:.1f}x); "
+              f"wall new {wn / m * 1e6:.2f}, old {wo / m * 1e6:.2f} ({wo / wn:.1f}x); max |z new - z old| / max |v| "
+              f"{diff:.1e}; energy sum new - old {float((e_new - e_old).sum()):.1e} (old {float(e_old.sum()):.3e})")
+
+
+def segment(args) -> None:
+    """``torchsurf segment --k 3`` (the preset) on three-lobe meshes, in a child process."""
+    levels = [3] if args.quick else sorted({args.level, 5})
+    with tempfile.TemporaryDirectory() as tmp:
+        for level in levels:
+            v, f, lobe = three_lobes(level)
+            mesh, out, report = Path(tmp) / f"lobes{level}.ply", Path(tmp) / f"seg{level}", Path(tmp) / f"r{level}.json"
+            write_mesh(mesh, v.numpy(), f.numpy())
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            tic = time.perf_counter()
+            proc = subprocess.run([sys.executable, "-m", "torchsurf", "segment", str(mesh), str(out), "--k", "3",
+                                   "--threads", "1", "--report", str(report), "--quiet"], capture_output=True, text=True)
+            wall = time.perf_counter() - tic
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            if proc.returncode:
+                print(f"  level {level}: failed: {proc.stderr.strip()}")
+                continue
+            cpu = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+            rep = json.loads(report.read_text())
+            labels = torch.as_tensor(np.load(str(out) + ".npy"))
+            right = max(float((torch.tensor(perm)[labels] == lobe).double().mean())
+                        for perm in itertools.permutations(range(3)))
+            print(f"segment --k 3, three lobes, {v.shape[0]} vertices: CPU {cpu:.1f} s, wall {wall:.1f} s "
+                  f"(target <= 60 s at 10k, <= 600 s at 100k); iterations {rep['iterations']}, converged "
+                  f"{rep['converged']}; parts {rep['segment_sizes']} against {torch.bincount(lobe).tolist()}, "
+                  f"{100 * right:.1f} % of vertices in their lobe")
+
+
+def main() -> None:
+    args = parse_args(__doc__, tol=(float, 1e-4, "stop rule (relative change)"),
+                      part=(str, "all", "batch, prox, segment or all"),
+                      level=(int, 5, "icosphere subdivisions of the three-lobe mesh (5: 10,242 vertices)"))
+    for name, fn in (("batch", batch), ("prox", prox), ("segment", segment)):
+        if args.part in (name, "all"):
+            fn(args)
 
 
 if __name__ == "__main__":

@@ -89,7 +89,7 @@ def _cone_newton(z1: Tensor, z2: Tensor, a: Tensor, b: Tensor, gamma: Tensor, p:
 def _polish(z1: Tensor, z2: Tensor, a: Tensor, b: Tensor, gamma: Tensor, p: float, r: float, steps: int):
     """Damped Newton from ``z`` in the cone, all ``(n,)``: each step evaluates one trial ``z - h n``,
     kept when it lowers ``E`` and stays in the cone (then ``h = 1``), otherwise ``h`` halves. A point
-    leaves the iteration once its Newton step is below ``1e-12 z1`` (or ``h`` below ``2^-30``), so
+    leaves the iteration once its Newton step is below ``1e-8 z1`` (or ``h`` below ``2^-30``), so
     the steps cost what the unconverged points need. Returns ``z1``, ``z2`` and ``E``."""
     energy, n1, n2 = _cone_newton(z1, z2, a, b, gamma, p, r)
     out = [z1.clone(), z2.clone(), energy.clone()]
@@ -107,9 +107,10 @@ def _polish(z1: Tensor, z2: Tensor, a: Tensor, b: Tensor, gamma: Tensor, p: floa
             o[idx] = x
         if bool(done.all()):
             break
-        if bool(done.any()):
+        if 2 * int(done.sum()) >= done.shape[0]:  # compact once half has left
             keep = ~done
-            z1, z2, energy, n1, n2, h, a, b, gamma, idx = (x[keep] for x in (z1, z2, energy, n1, n2, h, a, b, gamma, idx))
+            z1, z2, energy, n1, n2, h, a, b, gamma, idx = (x[keep] for x in (z1, z2, energy, n1, n2, h, a, b,
+                                                                             gamma, idx))
     return tuple(out)
 
 
@@ -124,7 +125,7 @@ def curve_samples(n: int, p: float, like: dict) -> tuple[Tensor, Tensor, Tensor]
     return s, s.abs() ** (r - 1), (1 - torch.sign(s) * s.abs() ** r).abs() ** p
 
 
-#: edges per pass of :func:`edge_prox`: its sample tensors hold ~30 values per edge, kept cache-sized
+#: edges per pass of :func:`edge_prox`'s curve sampling: ~30 values per edge, kept cache-sized
 PROX_CHUNK = 4096
 
 
@@ -143,7 +144,9 @@ def edge_prox(v1: Tensor, v2: Tensor, gamma: Tensor, p: Tensor, z0: tuple[Tensor
     shared by all edges of one ``p``: one power per sample and edge), then polish by damped Newton
     the lowest sample and the warm start ``z0`` (a previous solution, folded into the cone), or
     without one ``v`` itself (the basin at ``v`` is too narrow in ``s`` for a fixed sampling), and
-    keep the lower. Edges of each ``p`` are solved together, in passes of :data:`PROX_CHUNK`.
+    keep the lower. Edges of each ``p`` are solved together (the sampling in passes of
+    :data:`PROX_CHUNK`, the polish in one: most points leave it after a few steps, and a pass's
+    last steps on a handful of points would cost their op overhead once per pass).
     ``samples`` sets the sampling (:func:`curve_samples`), ``newton_steps`` the polish's steps.
     """
     p = p.to(v1).expand_as(v1)
@@ -154,11 +157,9 @@ def edge_prox(v1: Tensor, v2: Tensor, gamma: Tensor, p: Tensor, z0: tuple[Tensor
         if pv == 2:
             continue
         idx = torch.nonzero(p == pv).flatten()
-        for k in range(0, idx.shape[0], PROX_CHUNK):
-            sel = idx[k:k + PROX_CHUNK]
-            w = None if z0 is None else (z0[0][sel], z0[1][sel])
-            c1, c2 = _cone_prox(v1[sel], v2[sel], gamma[sel], pv, w, samples, newton_steps)
-            z1, z2 = z1.index_copy(0, sel, c1), z2.index_copy(0, sel, c2)
+        w = None if z0 is None else (z0[0][idx], z0[1][idx])
+        c1, c2 = _cone_prox(v1[idx], v2[idx], gamma[idx], pv, w, samples, newton_steps)
+        z1, z2 = z1.index_copy(0, idx, c1), z2.index_copy(0, idx, c2)
     return z1, z2
 
 
@@ -171,24 +172,33 @@ def _fold(x1: Tensor, x2: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     return torch.where(neg, -y1, y1), torch.where(neg, -y2, y2), swap, neg
 
 
+def _lowest_sample(a: Tensor, b: Tensor, gamma: Tensor, p: float, samples: int) -> tuple[Tensor, Tensor]:
+    """The lowest of the curve samples (:func:`curve_samples`) per edge, ``z1, z2`` ``(M,)``, in
+    passes of :data:`PROX_CHUNK` edges."""
+    q = p / (p - 1)
+    s, S, C = curve_samples(samples, p, {"dtype": a.dtype, "device": a.device})
+    out1, out2 = torch.empty_like(a), torch.empty_like(a)
+    for k in range(0, a.shape[0], PROX_CHUNK):
+        A, B, G = (x[k:k + PROX_CHUNK, None] for x in (a, b, gamma))
+        z1 = (B + A * S) / (s + S)
+        energy = C * torch.exp(q * torch.log(z1)) + 0.5 * G * ((z1 - A).square() + (s * z1 - B).square())
+        best = energy.nan_to_num(float("inf")).argmin(1, keepdim=True)
+        out1[k:k + PROX_CHUNK] = z1.gather(1, best)[:, 0]
+        out2[k:k + PROX_CHUNK] = s[best[:, 0]] * out1[k:k + PROX_CHUNK]
+    return out1, out2
+
+
 def _cone_prox(v1: Tensor, v2: Tensor, gamma: Tensor, p: float, z0: tuple[Tensor, Tensor] | None,
                samples: int, newton_steps: int) -> tuple[Tensor, Tensor]:
-    """One pass of :func:`edge_prox` for edges of one exponent ``p < 2``."""
-    r, q = 1 / (p - 1), p / (p - 1)
+    """:func:`edge_prox` for edges of one exponent ``p < 2``."""
     a, b, swap, neg = _fold(v1, v2)
-    s, S, C = curve_samples(samples, p, {"dtype": a.dtype, "device": a.device})
-    A, B = a[:, None], b[:, None]
-    z1 = (B + A * S) / (s + S)
-    energy = (C * torch.exp(q * torch.log(z1)) + 0.5 * gamma[:, None] * ((z1 - A).square() + (s * z1 - B).square()))
-    best = energy.nan_to_num(float("inf")).argmin(1, keepdim=True)
-    y1 = z1.gather(1, best)[:, 0]
+    y1, y2 = _lowest_sample(a, b, gamma, p, samples)
     w1, w2 = (a, b) if z0 is None else _fold(*z0)[:2]
-    starts1, starts2 = [y1, w1], [s[best[:, 0]] * y1, w2]
-    c, m = 2, a.shape[0]
-    wide = [x.repeat(c) for x in (a, b, gamma)]
-    y1, y2, energy = (x.reshape(c, m).T for x in _polish(torch.cat(starts1), torch.cat(starts2), *wide, p, r,
-                                                          newton_steps))
-    pick = energy.argmin(1, keepdim=True)
-    y1, y2 = y1.gather(1, pick)[:, 0], y2.gather(1, pick)[:, 0]
+    m = a.shape[0]
+    wide = [x.repeat(2) for x in (a, b, gamma)]
+    y1, y2, energy = (x.reshape(2, m) for x in _polish(torch.cat([y1, w1]), torch.cat([y2, w2]), *wide, p,
+                                                       1 / (p - 1), newton_steps))
+    pick = energy[1] < energy[0]
+    y1, y2 = torch.where(pick, y1[1], y1[0]), torch.where(pick, y2[1], y2[0])
     y1, y2 = torch.where(neg, -y1, y1), torch.where(neg, -y2, y2)  # undo the fold
     return torch.where(swap, y2, y1), torch.where(swap, y1, y2)
