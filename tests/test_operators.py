@@ -321,3 +321,16 @@ def test_allowed_degenerate_faces_give_finite_operators(weights, normalize, devi
     assert torch.isfinite(laplacian(m, weights, normalize).values()).all()
     for op in (gradient_operator, divergence_operator, normal_jump_operator, massmatrix):
         assert torch.isfinite(op(m).values()).all()
+
+
+def test_shared_face_pass_follows_the_vertices(device):
+    m = bumpy(device)
+    v0 = m.verts_packed().clone()
+    c, a = cotmatrix(m), vertex_areas(m)
+    a.mul_(0)  # the caller's copy: later calls are unaffected
+    fresh = Meshes(m.verts_packed().clone(), m.faces_packed(), validate=False)
+    assert torch.equal(vertex_areas(m), vertex_areas(fresh)) and torch.equal(c.values(), cotmatrix(fresh).values())
+    m.verts_packed().mul_(2)  # in place: the kept pass is stale
+    assert torch.allclose(vertex_areas(m), 4 * vertex_areas(Meshes(v0, m.faces_packed(), validate=False)))
+    assert torch.allclose(cotmatrix(m).values(), c.values())  # cotangents are scale-free
+    assert torch.equal(vertex_areas(m, "barycentric"), vertex_areas(Meshes(2 * v0, m.faces_packed()), "barycentric"))

@@ -71,10 +71,26 @@ def cotan_pass(meshes: Meshes, edge_weights: bool = True, mass: str | None = Non
                ) -> tuple[torch.Tensor | None, torch.Tensor | None]:
     """One pass over the faces: cotangent edge weights and/or vertex areas.
 
+    Where no gradient is recorded, a pass for the weights or the Voronoi areas computes both
+    (a third more than one alone) and keeps them on ``meshes`` until its vertices change, so
+    ``cotmatrix`` and ``massmatrix`` of one batch share one pass (each call gets its own copy).
+
     Returns:
         weights: (E,) ``(cot alpha + cot beta) / 2`` per edge, or None;
         areas: (V,) vertex areas of kind ``mass`` (see :func:`corner_areas`), or None.
     """
+    verts = meshes.verts_packed()
+    if mass not in (None, "voronoi") or (verts.requires_grad and torch.is_grad_enabled()):
+        return _face_pass(meshes, edge_weights, mass)
+    memo = getattr(meshes, "_cotan_memo", None)
+    if memo is None or memo[0] != verts._version:
+        memo = (verts._version, *_face_pass(meshes, True, "voronoi"))
+        meshes._cotan_memo = memo
+    return memo[1].clone() if edge_weights else None, memo[2].clone() if mass else None
+
+
+def _face_pass(meshes: Meshes, edge_weights: bool, mass: str | None
+               ) -> tuple[torch.Tensor | None, torch.Tensor | None]:
     topo = meshes.topology
     vt = meshes.verts_packed().T.contiguous()
     w = vt.new_zeros(topo.n_edges) if edge_weights else None

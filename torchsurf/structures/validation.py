@@ -76,9 +76,9 @@ def check_arrays(verts: torch.Tensor, faces: torch.Tensor, mesh_index: int | Non
     if faces.dtype.is_floating_point or faces.dtype == torch.bool:
         raise MeshError("bad_faces", f"face indices must be integers, got {faces.dtype}",
                         mesh_index=mesh_index)
-    outside = (faces < 0) | (faces >= verts.shape[0])
-    if bool(outside.any()):  # a flat test first: per-face reductions are slow on the CPU
-        bad = torch.nonzero(outside.any(1)).reshape(-1)
+    lo, hi = torch.aminmax(faces)  # one pass; per-face reductions are slow on the CPU
+    if int(lo) < 0 or int(hi) >= verts.shape[0]:
+        bad = torch.nonzero(((faces < 0) | (faces >= verts.shape[0])).any(1)).reshape(-1)
         raise MeshError("index_out_of_range",
                         f"{bad.numel()} faces index vertices outside [0, {verts.shape[0]}): faces "
                         f"{format_indices(bad.tolist())}", bad.tolist(), mesh_index)
