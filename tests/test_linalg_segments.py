@@ -5,9 +5,11 @@ import pytest
 import torch
 
 from torchsurf.errors import InputError
-from torchsurf.linalg.segments import CHUNK, Segments
+from torchsurf.linalg.segments import CHUNK, IN_PLACE_MIN, Segments
 
-LENGTHS = [700, 0, 3 * CHUNK, 33, 2 * CHUNK + 1]
+# small items (a single one is summed from a padded copy) and large ones (full chunks in place,
+# one with a tail, one without)
+LENGTHS = [700, 0, 3 * CHUNK, 33, 2 * CHUNK + 1, IN_PLACE_MIN // 2 + 5, IN_PLACE_MIN]
 
 
 def parts(shape_of, seed=0):

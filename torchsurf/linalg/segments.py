@@ -20,6 +20,25 @@ from ..errors import InputError
 CHUNK = 512
 
 
+#: Above this many elements a single segment's full chunks are summed in place and only the
+#: tail is padded (a copy of the whole input costs more than the extra operations).
+IN_PLACE_MIN = 1 << 15
+
+
+def _chunk_sums(rows: torch.Tensor) -> torch.Tensor:
+    """(..., chunks) sums of the CHUNK-row chunks of ``rows`` (..., N), the last zero-padded;
+    the same values whether the full chunks are summed in place or from a padded copy."""
+    n = rows.shape[-1]
+    full = n // CHUNK * CHUNK
+    if rows.numel() < IN_PLACE_MIN or full == 0:
+        return torch.nn.functional.pad(rows, (0, max(-n % CHUNK, CHUNK - n))).unflatten(-1, (-1, CHUNK)).sum(-1)
+    sums = rows[..., :full].unflatten(-1, (-1, CHUNK)).sum(-1)
+    if full == n:
+        return sums
+    tail = torch.nn.functional.pad(rows[..., full:], (0, CHUNK - (n - full))).sum(-1, keepdim=True)
+    return torch.cat([sums, tail], -1)
+
+
 class Segments:
     """Item ``i`` owns rows ``offsets[i]:offsets[i+1]`` of every tensor it reduces.
 
@@ -68,8 +87,7 @@ class Segments:
         rows = x.movedim(dim, -1).contiguous()  # rows last: a view for (N, k) column-major and (3, N) data
         lead = rows.shape[:-1]
         if self.n_items == 1:
-            chunked = torch.nn.functional.pad(rows, (0, max(self.n_padded, CHUNK) - self.n_rows))
-            table = chunked.view(*lead, 1, -1, CHUNK).sum(-1)
+            table = _chunk_sums(rows).unsqueeze(-2)
         else:
             chunked = rows.new_zeros(*lead, self.n_padded).index_copy_(-1, self.destination, rows)
             partial = chunked.view(*lead, -1, CHUNK).sum(-1)

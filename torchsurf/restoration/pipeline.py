@@ -15,7 +15,9 @@ from ..errors import InputError
 from ..loop import RunResult, run
 from ..ops.geometry import mean_edge_length
 from ..structures.meshes import Meshes, check_meshes
+from ..structures.reorder import REORDER_MIN_VERTS
 from .admm import Problem, RestorationScheme
+from .locality import SolverOrder
 from .params import RestorationParams, load_params
 
 
@@ -96,7 +98,7 @@ def _checked_lam(lam, n: int, like: torch.Tensor) -> torch.Tensor:
 
 def restore(meshes: Meshes, params: RestorationParams | str | Sequence = None, *, target=None,
             vertex_mask=None, edge_lock=None, lam=None, differentiable: bool = False, progress: bool = False,
-            callbacks=(), time_budget=None) -> RestorationResult:
+            callbacks=(), time_budget=None, reorder: bool | None = None) -> RestorationResult:
     """Minimise the restoration energy (thesis eq. 2.4) by ADMM, one problem per mesh of the batch.
 
     Args:
@@ -113,6 +115,12 @@ def restore(meshes: Meshes, params: RestorationParams | str | Sequence = None, *
             result's vertices can be back-propagated to the input vertices, ``target`` and
             ``lam`` (see :mod:`torchsurf.restoration.admm`; needs ``n_solver="direct"``).
         progress: tqdm bar; callbacks, time_budget: passed to :func:`torchsurf.loop.run`.
+        reorder: solve with the vertices and faces of the meshes renumbered for locality
+            (:meth:`Meshes.reordered`): ``None`` (default) the meshes of at least
+            ``REORDER_MIN_VERTS`` vertices, ``True`` every mesh, ``False`` none. The result
+            (meshes, sharp edges, the run's final state) is in the input's order either way; the
+            two orders give the same iterates up to rounding (sums run in another order), and a
+            mesh gets the same bits in a batch as alone. Callbacks see the solver's order.
 
     Returns:
         :class:`RestorationResult`.
@@ -132,6 +140,13 @@ def restore(meshes: Meshes, params: RestorationParams | str | Sequence = None, *
     if bool(((lock < -1) | (lock > 1)).any()):
         raise InputError("edge_lock entries must be -1 (free), 0 (smooth) or 1 (sharp)")
 
+    if reorder is not None and not isinstance(reorder, bool):
+        raise InputError(f"reorder must be None, True or False, got {reorder!r}")
+    min_verts = {None: REORDER_MIN_VERTS, True: 0, False: None}[reorder]
+    big = min_verts is not None and int(meshes.num_verts_per_mesh().max()) >= min_verts
+    order = SolverOrder(meshes, min_verts) if big else None
+    if order is not None:
+        meshes, v, target, mask, lock = order.to_solver(v, target, mask, lock)
     vb, n = meshes.vertex_batch, len(meshes)
     counts = meshes.num_verts_per_mesh().to(v.dtype)
     center = v.new_zeros(n, 3).index_add_(0, vb, v) / counts[:, None]
@@ -145,7 +160,11 @@ def restore(meshes: Meshes, params: RestorationParams | str | Sequence = None, *
     result = run(scheme, max_iter=plist[0].max_iter, tol=plist[0].tol, progress=progress,
                  callbacks=callbacks, time_budget=time_budget, grad=differentiable)
     out = result.state["verts"] * scale[vb, None] + center[vb]
-    return RestorationResult(meshes.with_verts(out), result, result.state["sharp"], plist, scheme.eb)
+    sharp, edge_batch = result.state["sharp"], scheme.eb
+    if order is not None:
+        result, out, edge_batch = order.to_input(result, out, edge_batch)
+        sharp, meshes = result.state["sharp"], order.meshes
+    return RestorationResult(meshes.with_verts(out), result, sharp, plist, edge_batch)
 
 
 def denoise(meshes: Meshes, params: RestorationParams | str | Sequence = "denoise-gaussian", **kwargs

@@ -213,14 +213,14 @@ class Meshes:
                                    self.allow)
 
     def reordered(self, min_verts: int = REORDER_MIN_VERTS) -> tuple["Meshes", Reordering]:
-        """This batch with each mesh's vertices in reverse Cuthill-McKee order and its faces
-        sorted by their first vertex, so operators touch nearby memory (the (n x 3) cotangent
-        product on a 1.31M-face icosphere runs ~2x faster); a batch with fewer than
-        ``min_verts`` vertices is returned as it is, with the identity order.
+        """This batch with the vertices of each mesh of at least ``min_verts`` vertices in
+        reverse Cuthill-McKee order and its faces sorted by their first vertex, so operators
+        touch nearby memory (the (n x 3) cotangent product on a 1.31M-face icosphere runs ~2x
+        faster); smaller meshes keep their order (returned as it is when all do).
 
-        The order depends on the faces only and is cached on the topology with the reordered
-        topology, so later calls (on :meth:`with_verts` batches too) only permute the vertices.
-        Autograd flows through the permutation.
+        A mesh gets the order it gets alone. The order depends on the faces only and is cached
+        on the topology with the reordered topology, so later calls (on :meth:`with_verts`
+        batches too) only permute the vertices. Autograd flows through the permutation.
 
         Returns:
             the reordered batch (same meshes, offsets and face orientation) and the
@@ -228,14 +228,15 @@ class Meshes:
             results back to this batch's order.
         """
         n = self._verts.shape[0]
-        if n < min_verts:
+        if n == 0 or int(self.num_verts_per_mesh().max()) < min_verts:
             ar_v, ar_f = torch.arange(n, device=self.device), torch.arange(self._faces.shape[0], device=self.device)
             return self, Reordering(ar_v, ar_f, ar_v, ar_f)
         topo = self.topology
-        if "locality" not in topo.cache:
-            order, faces = locality_order(topo, self.vertex_batch)
-            topo.cache["locality"] = (order, Topology(faces, n, self.vertex_ptr))
-        order, new_topo = topo.cache["locality"]
+        key = ("locality", int(min_verts))
+        if key not in topo.cache:
+            order, faces = locality_order(topo, min_verts)
+            topo.cache[key] = (order, Topology(faces, n, self.vertex_ptr))
+        order, new_topo = topo.cache[key]
         return Meshes._from_packed(order.verts_from_input(self._verts), new_topo.faces, self.vertex_ptr,
                                    self.face_ptr, new_topo, self.allow), order
 

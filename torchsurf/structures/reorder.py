@@ -56,12 +56,17 @@ def _inverse(perm: torch.Tensor) -> torch.Tensor:
     return torch.empty_like(perm).scatter_(0, perm, torch.arange(perm.numel(), device=perm.device))
 
 
-def locality_order(topo, vertex_batch: torch.Tensor) -> tuple[Reordering, torch.Tensor]:
-    """Reverse Cuthill-McKee order of the vertices of each mesh, faces by their first vertex.
+def locality_order(topo, min_verts: int = 0) -> tuple[Reordering, torch.Tensor]:
+    """Reverse Cuthill-McKee order of the vertices of each mesh with at least ``min_verts``
+    vertices, its faces by their first vertex; smaller meshes keep their vertex and face order.
+
+    Each mesh gets the order it gets alone (one RCM per mesh block: scipy's order of a mesh
+    depends on the other components of a graph), so a batch solves as its meshes do one by one.
 
     Args:
-        topo: :class:`~torchsurf.structures.topology.Topology` of the packed faces.
-        vertex_batch: (V,) long mesh index of each vertex.
+        topo: :class:`~torchsurf.structures.topology.Topology` of the packed faces (its
+            ``vertex_ptr`` gives the mesh blocks).
+        min_verts: meshes below this size keep their order.
     Returns:
         the :class:`Reordering` and the (F, 3) faces renumbered into the new order.
     """
@@ -72,10 +77,18 @@ def locality_order(topo, vertex_batch: torch.Tensor) -> tuple[Reordering, torch.
     e = topo.edges.cpu().numpy()
     both = np.concatenate([e, e[:, ::-1]])
     g = csr_matrix((np.ones(len(both), dtype=np.int8), (both[:, 0], both[:, 1])), shape=(n, n))
-    rcm = torch.as_tensor(reverse_cuthill_mckee(g, symmetric_mode=True).astype(np.int64), device=dev)
-    # RCM walks the components in its own order: a stable sort by mesh keeps each mesh's block
-    vertex = rcm.index_select(0, torch.argsort(vertex_batch.index_select(0, rcm), stable=True))
+    ptr = topo.vertex_ptr.tolist()
+    blocks = [reverse_cuthill_mckee(g[a:b, a:b], symmetric_mode=True).astype(np.int64) + a if b - a >= min_verts
+              else np.arange(a, b, dtype=np.int64) for a, b in zip(ptr[:-1], ptr[1:])]
+    vertex = torch.as_tensor(np.concatenate(blocks) if blocks else np.zeros(0, dtype=np.int64), device=dev)
     vertex_inverse = _inverse(vertex)
     faces = vertex_inverse.index_select(0, topo.faces.reshape(-1)).view(-1, 3)
-    face = torch.argsort(faces.min(1).values, stable=True)  # within a mesh's block, as the vertices
+    # a reordered mesh's faces by their first vertex, the others' as they were; mesh blocks stay
+    nv = topo.vertex_ptr.diff()
+    mesh = torch.repeat_interleave(torch.arange(nv.numel(), device=dev), nv, output_size=n).index_select(
+        0, topo.faces[:, 0])
+    moved = (nv >= min_verts).index_select(0, mesh)
+    span = max(n, topo.faces.shape[0]) + 1
+    within = torch.where(moved, faces.min(1).values, torch.arange(faces.shape[0], device=dev))
+    face = torch.argsort(mesh * span + within, stable=True)
     return Reordering(vertex, face, vertex_inverse, _inverse(face)), faces.index_select(0, face)
