@@ -40,21 +40,12 @@ def prev_corner(x: torch.Tensor) -> torch.Tensor:
     return x.roll(1, 1)
 
 
-def _corner_in_face(k: torch.Tensor) -> torch.Tensor:
-    """``c`` of flat corner indices ``k = 3f + c``."""
-    # k // 3 by a multiply-shift, exact below 2**31: integer division is slower on the CPU
-    return k - 3 * ((k * 2863311531) >> 33 if k.numel() and int(k.max()) < 2**31 else k // 3)
-
-
-def _prev_corner_flat(k: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
-    """Flat corner ``3f + (c+2)%3`` of flat corners ``k = 3f + c``."""
-    return (c == 0).long().mul_(3).add_(k).sub_(1)
-
-
 def _other_corners(k: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Flat corner indices ``3f + (c+1)%3`` and ``3f + (c+2)%3`` of flat corners ``k = 3f + c``."""
-    c = _corner_in_face(k)
-    return (c == 2).long().mul_(-3).add_(k).add_(1), _prev_corner_flat(k, c)
+    # k // 3 by a multiply-shift, exact below 2**31: integer division is slower on the CPU
+    f = (k * 2863311531) >> 33 if k.numel() and int(k.max()) < 2**31 else k // 3
+    c = k - 3 * f
+    return (c == 2).long().mul_(-3).add_(k).add_(1), (c == 0).long().mul_(3).add_(k).sub_(1)
 
 
 def _stable_key_order(lo: torch.Tensor, hi: torch.Tensor, n: int) -> torch.Tensor:
@@ -241,7 +232,7 @@ class Topology:
         return int(self.components.max()) + 1 if self.n_verts else 0
 
     # ---- fans (orientation-free) ---------------------------------------------------------
-    def _dart_successors(self, oriented: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    def _dart_successors(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Successor of every dart, the step of an orientation-free walk around a vertex.
 
         Dart ``2q + t`` leaves the corner at endpoint ``t`` (0: ``faces[f, d+1]``, 1:
@@ -250,9 +241,7 @@ class Topology:
         are paired, as in :attr:`edge_faces`) and leaves through that face's other edge at the
         vertex; a dart crossing a boundary edge, or a third face of a non-manifold edge, has
         no successor and points to itself. The darts of a vertex thus form one chain or cycle
-        per fan, walked in either direction. With ``oriented`` (no paired edge runs the same way
-        in both its faces) only the odd darts are linked, each to an odd dart: those of the walk
-        that follows the face orientation; the even darts point to themselves.
+        per fan, walked in either direction.
 
         Returns:
             succ: (6F,) long; paired: (3F,) bool, the edge opposite the corner has a face across.
@@ -263,9 +252,6 @@ class Topology:
         succ = torch.arange(2 * nc, dtype=dtype, device=self.device)
         same = same.to(dtype)
         for q, p in ((first, second), (second, first)):
-            if oriented:
-                succ.index_copy_(0, 2 * q + 1, (2 * _prev_corner_flat(p, _corner_in_face(p)) + 1).to(dtype))
-                continue
             p_next, p_prev = _other_corners(p)
             # endpoint 0 of q is endpoint 0 of p when both faces run the edge the same way; the
             # vertex at endpoint 0 in p leaves through the edge opposite p+2 (endpoint 1 there),
@@ -278,6 +264,49 @@ class Topology:
         paired.index_fill_(0, first, True).index_fill_(0, second, True)
         return succ, paired
 
+    def _dart_walk_starts(self, succ: torch.Tensor, paired: torch.Tensor) -> torch.Tensor:
+        """(V,) the dart each vertex's walk starts from: at a fan's end where the vertex has
+        one (a corner beside an edge with no face across), leading away from it."""
+        corner_vertex = self.faces.reshape(-1)
+        start = torch.zeros(self.n_verts, dtype=torch.long, device=self.device)
+        start.index_copy_(0, corner_vertex, torch.arange(corner_vertex.numel(), device=self.device))
+        q = torch.nonzero(~paired).reshape(-1)
+        ends = torch.cat(_other_corners(q))
+        start.index_copy_(0, corner_vertex.index_select(0, ends), ends)
+        k_next, k_prev = _other_corners(start)
+        # the darts at corner k cross the edges opposite k+1 (endpoint 1 there) and k+2
+        # (endpoint 0); from an end, walk away from it, so the walk covers the corner's fan
+        open_a = (~paired.index_select(0, k_next)).long()
+        return (2 * k_next + 1 + open_a * (2 * k_prev - 2 * k_next - 1)).to(succ.dtype)
+
+    def _oriented_walk(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The walk around each vertex along consistently oriented faces, in half the memory
+        of the darts (no paired edge may run the same way in both its faces).
+
+        The walk leaves corner ``k`` through the edge opposite ``next(k)``, its *exit*; in the
+        face across, opposite corner ``p``, it arrives at ``next(p)``, whose exit is
+        ``prev(p)``. An exit with no face across ends the walk and points to itself.
+
+        Returns:
+            succ: (3F,) the next exit of every exit; start: (V,) each vertex's first exit, on
+            a fan whose first corner follows an edge with no face across where it has one.
+        """
+        f = self.faces
+        _, first, second, _ = self.edge_corner_pairs
+        dtype = torch.int32 if f.numel() < 2**31 else torch.long
+        ar = torch.arange(f.numel(), dtype=dtype, device=self.device)
+        nxt, prv = (ar.view(-1, 3).roll(r, 1).reshape(-1) for r in (-1, 1))
+        succ = ar.clone()
+        succ.index_copy_(0, first, prv.index_select(0, second))
+        succ.index_copy_(0, second, prv.index_select(0, first))
+        corner_vertex = f.reshape(-1)
+        start = torch.zeros(self.n_verts, dtype=dtype, device=self.device)
+        start.index_copy_(0, corner_vertex, nxt)
+        # the corner after an open exit q is a fan's first: its exit is prev(q)
+        q = torch.nonzero(succ == ar).reshape(-1)
+        start.index_copy_(0, corner_vertex.index_select(0, nxt.index_select(0, q).long()), prv.index_select(0, q))
+        return succ, start
+
     @cached_property
     def non_manifold_vertices(self) -> torch.Tensor:
         """(k,) long, ascending: vertices whose faces form more than one fan (bow-ties, touching
@@ -285,34 +314,21 @@ class Topology:
 
         Orientation-free: corners at a vertex are linked across every shared edge (its two
         lowest faces) and a vertex is manifold when its corners form one linked group. Each
-        vertex walks its darts from one corner (a fan's end where it has one; on consistently
-        oriented faces the end a walk along the orientation starts from, so only half the darts
-        are linked); fans with more than :data:`WALK_MAX_CORNERS` corners are counted by
-        pointer doubling instead.
+        vertex walks from one corner (a fan's end where it has one): along the orientation
+        where it is consistent (:meth:`_oriented_walk`), else by darts; fans with more than
+        :data:`WALK_MAX_CORNERS` corners are counted by pointer doubling instead.
         """
-        f = self.faces
         dev, n = self.device, self.n_verts
-        corner_vertex = f.reshape(-1)
-        corners_at = torch.bincount(corner_vertex, minlength=n)
+        corners_at = torch.bincount(self.faces.reshape(-1), minlength=n)
         big = corners_at > WALK_MAX_CORNERS
         has_big = bool(big.any())
-        oriented = not has_big and not bool(self.edge_corner_pairs[3].any())
-        succ, paired = self._dart_successors(oriented)
-        start = torch.zeros(n, dtype=torch.long, device=dev)
-        start.index_copy_(0, corner_vertex, torch.arange(f.numel(), device=dev))
-        # prefer a fan's end: a corner beside an edge with no face across
-        q = torch.nonzero(~paired).reshape(-1)
-        # the corner after an open edge starts a walk along the orientation; the one before it
-        # ends that walk
-        ends = _other_corners(q)[0] if oriented else torch.cat(_other_corners(q))
-        start.index_copy_(0, corner_vertex.index_select(0, ends), ends)
+        if has_big or bool(self.edge_corner_pairs[3].any()):
+            succ, paired = self._dart_successors()
+            start = self._dart_walk_starts(succ, paired)
+        else:
+            succ, start = self._oriented_walk()
         walk = torch.nonzero((corners_at > 0) & (corners_at <= WALK_MAX_CORNERS)).reshape(-1)
-        k = start.index_select(0, walk)
-        k_next, k_prev = _other_corners(k)
-        # the darts at corner k cross the edges opposite k+1 (endpoint 1 there) and k+2
-        # (endpoint 0); from an end, walk away from it, so the walk covers the corner's fan
-        open_a = (~paired.index_select(0, k_next)).long()
-        s = (2 * k_next + 1 + open_a * (2 * k_prev - 2 * k_next - 1)).to(succ.dtype)
+        s = start.index_select(0, walk)
         size = torch.ones_like(walk)  # corners met so far on the start's fan
         x, live = s, None  # live: positions in walk still walking (None: all)
         for _ in range(WALK_MAX_CORNERS):
