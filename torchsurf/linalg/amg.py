@@ -16,6 +16,7 @@ are double, so the answer is as accurate as with a double hierarchy, in as many 
 from __future__ import annotations
 
 import functools
+import itertools
 
 import numpy as np
 import scipy.sparse
@@ -40,35 +41,94 @@ def amg_available() -> bool:
 
 
 class AMGSolver:
-    """Ruge-Stuben AMG hierarchy of ``A D_s`` and preconditioned BiCGStab solves (module doc).
+    """Ruge-Stuben AMG-preconditioned BiCGStab for one matrix, or several of one sparsity pattern
+    (the channels of an image), sharing one hierarchy (module doc).
+
+    The hierarchy (interpolation and coarse levels) is built once, on the mean of the scaled
+    matrices ``A_k D_{s_k}``; each matrix keeps its own finest level (the smoother's matrix, in
+    single precision, and BiCGStab's, in double). On the three channels of an osmosis step this
+    takes the iterations of a hierarchy per channel (5, 5, 6 against 5, 5, 5 at 960 x 720) with one
+    set-up and a third of the coarse levels' memory.
 
     Args:
-        A: scipy sparse ``(n, n)`` float64.
-        scale: ``(n,)`` positive near-null vector ``s`` of ``A`` (``None``: ones).
+        matrices: a scipy sparse ``(n, n)`` float64, or an iterable of them with one sparsity pattern
+            (each is read once: a generator lets each go before the next is made).
+        scales: ``(n,)`` positive near-null vector ``s`` of the matrix (``None``: ones), or one per
+            matrix.
         rtol: relative residual ``||b - A x|| / ||b||`` at which a solve stops.
         maxiter: BiCGStab iteration limit (each iteration applies two V-cycles).
     """
 
-    def __init__(self, A, scale: np.ndarray | None = None, rtol: float = 1e-12, maxiter: int = 200):
+    def __init__(self, matrices, scales=None, rtol: float = 1e-12, maxiter: int = 200):
         pyamg = _pyamg()
         if pyamg is None:
             raise InputError("the AMG backend needs pyamg (pip install pyamg)")
-        n = A.shape[0]
-        self._scale = np.ones(n) if scale is None else np.asarray(scale, dtype=np.float64)
-        if self._scale.shape != (n,) or not (self._scale > 0).all():
-            raise InputError(f"scale must be a positive ({n},) vector")
-        self._A = scipy.sparse.csr_matrix(A @ scipy.sparse.diags(self._scale))
-        cycle = pyamg.ruge_stuben_solver(self._A.astype(np.float32), max_coarse=500).aspreconditioner(cycle="V")
-        self._cycle = scipy.sparse.linalg.LinearOperator(
-            A.shape, lambda r: cycle.matvec(r.astype(np.float32)).astype(np.float64), dtype=np.float64)
+        if scipy.sparse.issparse(matrices):
+            matrices, scales = [matrices], [scales]
+        pairs = zip(matrices, itertools.repeat(None)) if scales is None else zip(matrices, scales, strict=True)
+        self._A, self._scale, mean = [], [], None
+        for k, (A, scale) in enumerate(pairs):
+            A = scipy.sparse.csr_matrix(A)  # no copy of a CSR
+            if self._A and not (np.array_equal(A.indptr, self._A[0].indptr)
+                                and np.array_equal(A.indices, self._A[0].indices)):
+                raise InputError(f"matrix {k} does not have the sparsity pattern of matrix 0")
+            indices, indptr = (A.indices, A.indptr) if not self._A else (self._A[0].indices, self._A[0].indptr)
+            scale = np.ones(A.shape[0]) if scale is None else np.asarray(scale, dtype=np.float64)
+            if scale.shape != (A.shape[0],) or not (scale > 0).all():
+                raise InputError(f"scale must be a positive ({A.shape[0]},) vector")
+            data = scale[indices]
+            data *= A.data  # A D_s, on the index arrays of matrix 0 (shared, e.g. the grid's pattern)
+            self._A.append(scipy.sparse.csr_matrix((data, indices, indptr), shape=A.shape))
+            self._scale.append(scale)
+            if mean is None:
+                mean = data.astype(np.float32)
+            else:
+                np.add(mean, data, out=mean, casting="unsafe")
+            del A  # the caller's matrix (a generator's) goes before the next one is made
+        if not self._A:
+            raise InputError("AMGSolver needs at least one matrix")
+        first = self._A[0]
+        mean /= len(self._A)
+        self._ml = pyamg.ruge_stuben_solver(scipy.sparse.csr_matrix((mean, first.indices, first.indptr),
+                                                                    shape=first.shape), max_coarse=500)
+        for level in self._ml.levels[:-1]:  # restriction by a transposed view of P, not pyamg's second copy
+            level.R, level.splitting = level.P.T, None
+        self._fine = [self._ml.levels[0].A] if len(self._A) == 1 else \
+            [scipy.sparse.csr_matrix((A.data.astype(np.float32), A.indices, A.indptr), shape=A.shape) for A in self._A]
+        self._ml.levels[0].A = None  # the mean's values were for the set-up only
         self.rtol, self.maxiter = float(rtol), int(maxiter)
 
-    def solve(self, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
-        """``A^-1 b`` for ``b (n,)``, from the guess ``x0 (n,)`` (default ``b``)."""
-        y0 = (b if x0 is None else x0) / self._scale
-        y, info = scipy.sparse.linalg.bicgstab(self._A, b, x0=y0, rtol=self.rtol, atol=0.0, M=self._cycle,
-                                               maxiter=self.maxiter)
+    def _vcycle(self, level: int, A, x: np.ndarray, b: np.ndarray) -> None:
+        """One V-cycle on ``A x = b`` from ``level`` down, ``x`` updated in place (pyamg's cycle
+        without the two residual norms per cycle its ``aspreconditioner`` takes: 2 of about 13
+        products with the finest matrix)."""
+        levels = self._ml.levels
+        if level == len(levels) - 1:
+            x[:] = self._ml.coarse_solver(A, b)
+            return
+        here = levels[level]
+        here.presmoother(A, x, b)
+        coarse_b = here.R @ (b - A @ x)
+        coarse_x = np.zeros_like(coarse_b)
+        self._vcycle(level + 1, levels[level + 1].A, coarse_x, coarse_b)
+        x += here.P @ coarse_x
+        here.postsmoother(A, x, b)
+
+    def solve(self, b: np.ndarray, x0: np.ndarray | None = None, k: int = 0) -> np.ndarray:
+        """``A_k^-1 b`` for ``b (n,)``, from the guess ``x0 (n,)`` (default ``b``)."""
+        if not 0 <= k < len(self._A):
+            raise InputError(f"matrix {k} is not one of the {len(self._A)} given")
+        A, fine, scale = self._A[k], self._fine[k], self._scale[k]
+
+        def precondition(r: np.ndarray) -> np.ndarray:
+            x = np.zeros(r.shape, dtype=np.float32)
+            self._vcycle(0, fine, x, r.astype(np.float32))
+            return x.astype(np.float64)
+
+        cycle = scipy.sparse.linalg.LinearOperator(A.shape, precondition, dtype=np.float64)
+        y0 = (b if x0 is None else x0) / scale
+        y, info = scipy.sparse.linalg.bicgstab(A, b, x0=y0, rtol=self.rtol, atol=0.0, M=cycle, maxiter=self.maxiter)
         if info != 0:
             raise SolverError(f"AMG-BiCGStab did not reach rtol {self.rtol:g} in {self.maxiter} iterations"
                               if info > 0 else f"AMG-BiCGStab broke down (scipy info {info})")
-        return y * self._scale
+        return y * scale

@@ -30,7 +30,8 @@ Solvers of the semi-implicit step (``solver``; :func:`select_solver` resolves it
   for the strongly varying ``g`` of the non-linear model, and only as mass-conserving as its
   tolerance (spec §6.5).
 
-The linear model's constant matrix is factored (or its AMG hierarchy built) once per channel.
+The linear model's constant matrix is factored once per channel (AMG: one hierarchy per image,
+built on the mean of its channels' scaled matrices, each channel smoothing with its own).
 
 Stopping rules (the per-item residual the loop compares with ``tol``): ``"steps"`` (a fixed
 number of steps, ``T / tau + 1`` as the authors' ``t = 0:tau:T``), ``"mse"`` (MSE of
@@ -214,12 +215,10 @@ class SemiImplicitOsmosis(_OsmosisScheme):
     def _system(self, c: Tensor, theta: Tensor) -> Tensor:
         return add_diagonal(self.model.flux.matrix(c, theta), 1.0, scale=-self.tau)
 
-    def _host_solver(self, M, b: int, ch: int, slot: int):
-        """``rhs -> x`` for the host matrix ``M`` of system ``(b, ch)``, the ``slot``-th of a step."""
+    def _host_solver(self, M, slot: int):
+        """``rhs -> x`` for the host matrix ``M`` of the ``slot``-th system of a step (LU backends)."""
         if self.backend == "superlu":
             return lu_factor(M).solve
-        if self.backend == "amg":  # v is the near-null vector of the drift part of A
-            return AMGSolver(M, self.model.v[b, ch].reshape(-1).cpu().numpy(), self.rtol, self.maxiter).solve
         if not self.model.constant:  # one factor at a time, every system on one analysis
             slot = 0
         if self._pardiso is None:  # the analysis, and M factored into slot 0
@@ -231,28 +230,41 @@ class SemiImplicitOsmosis(_OsmosisScheme):
             self._pardiso.refactor(M.data, slot)
         return functools.partial(self._pardiso.solve, slot=slot)
 
+    def _amg_solvers(self, c: Tensor, theta: Tensor, b: int) -> dict:
+        """``rhs -> x`` of every channel of image ``b``: one AMG hierarchy for its channels, each
+        system scaled by its ``v`` (the near-null vector of the drift part of ``A``); each host
+        matrix is made when the solver reads it (one at a time)."""
+        C = c.shape[1]
+        matrices = (self.model.flux.implicit_system(c[b, ch], theta[b, ch], self.tau) for ch in range(C))
+        scales = [self.model.v[b, ch].reshape(-1).cpu().numpy() for ch in range(C)]
+        amg = AMGSolver(matrices, scales, self.rtol, self.maxiter)
+        return {(b, ch): functools.partial(amg.solve, k=ch) for ch in range(C)}
+
     def _direct(self, flat: Tensor, u: Tensor, items: list[int]) -> Tensor:
         """One host solve per (image, channel): SuperLU's on threads, PARDISO's and AMG's one
         after the other (PARDISO threads inside)."""
-        coefficients = []
+        coefficients, solvers = [], dict(self._factors)  # the constant model's, or this step's
         C = flat.shape[1]
 
         def solve(job: tuple[int, int]):
             b, ch = job
-            solver = self._factors.get(job)
-            if solver is None:
+            if job not in solvers:
                 if not coefficients:
                     coefficients.extend(self.model.coefficients(u))
                 c, theta = coefficients
-                solver = self._host_solver(self.model.flux.implicit_system(c[b, ch], theta[b, ch], self.tau),
-                                           b, ch, b * C + ch)
+                if self.backend == "amg":
+                    new = self._amg_solvers(c, theta, b)
+                else:
+                    M = self.model.flux.implicit_system(c[b, ch], theta[b, ch], self.tau)
+                    new = {job: self._host_solver(M, b * C + ch)}
+                solvers.update(new)
                 if self.model.constant:
-                    self._factors[job] = solver
-            return solver(flat[b, ch].cpu().numpy())  # AMG starts from u^k
+                    self._factors.update(new)
+            return solvers[job](flat[b, ch].cpu().numpy())  # AMG starts from u^k
 
         jobs = [(b, ch) for b in items for ch in range(C)]
         if self.backend == "superlu":
-            if any(job not in self._factors for job in jobs):
+            if any(job not in solvers for job in jobs):
                 coefficients.extend(self.model.coefficients(u))  # before the threads share it
             solutions = threaded(solve, jobs)
         else:
