@@ -8,8 +8,9 @@
 4. with a GPU: assembly, the (n x 3) product and a 3-column CG solve on CUDA vs the same calls on
    the CPU (no target: a record of what the device gives);
 5. ``Meshes(V, F)`` with validation + cotmatrix + massmatrix on the 1.31M-face icosphere vs
-   libigl's cotmatrix + massmatrix, interleaved in one process and each once in a fresh process
-   (target <= 1.0x, CPU s and wall; peak memory), beside the pre-issue-21 topology/validation;
+   libigl's cotmatrix + massmatrix, interleaved in one process and each in a fresh process of
+   its own (first call, then warm; target <= 1.0x, CPU s and wall; peak memory), beside
+   ``Meshes(V, F)`` alone and the pre-issue-21 topology/validation;
 6. ``torchsurf info`` on it vs ``python -c "import trimesh; trimesh.load(path)"`` (target <= 2x,
    wall and CPU of the whole process, peak RSS);
 7. the work of ``info`` (read, build, validate, summarise) against size, 20k-1.31M faces, with the
@@ -157,9 +158,11 @@ def _process(cmd: list[str]) -> dict:
     return r
 
 
-def _fresh(code: str, threads: int) -> dict:
-    """Run ``code`` (it defines ``work``) once in a fresh interpreter after its imports: CPU s,
-    wall s and the peak RSS it adds to what the imports and inputs hold."""
+def _fresh(code: str, threads: int, repeats: int = 3) -> dict:
+    """Run ``code`` (it defines ``work``) in a fresh interpreter after its imports: CPU s and
+    wall s of the first call, the median CPU s of ``repeats`` more (the process's own warm
+    state, nothing else run between them) and the peak RSS it adds to what the imports and
+    inputs hold."""
     script = f"""
 import json, time, numpy as np, torch
 torch.set_num_threads({threads})
@@ -167,11 +170,17 @@ torch.set_num_threads({threads})
 base = int(open("/proc/self/statm").read().split()[1]) * 4096 / 2**20
 c0, t0 = time.process_time(), time.perf_counter()
 work()
-print(json.dumps(dict(cpu=time.process_time() - c0, wall=time.perf_counter() - t0, base=base)))
+cpu, wall = time.process_time() - c0, time.perf_counter() - t0
+warm = []
+for _ in range({repeats}):
+    c0 = time.process_time()
+    work()
+    warm.append(time.process_time() - c0)
+print(json.dumps(dict(cpu=cpu, wall=wall, warm=float(np.median(warm)), base=base)))
 """
     r = _process([sys.executable, "-c", script])
     inner = json.loads(r["out"].strip().splitlines()[-1])
-    return dict(cpu=inner["cpu"], wall=inner["wall"], peak_mb=r["peak_mb"] - inner["base"])
+    return dict(cpu=inner["cpu"], wall=inner["wall"], warm=inner["warm"], peak_mb=r["peak_mb"] - inner["base"])
 
 
 def _old_meshes(v, f) -> Meshes:
@@ -185,7 +194,7 @@ def _old_meshes(v, f) -> Meshes:
 def bench_construction(level: int, repeats: int, threads: int, tmp: Path) -> None:
     v, f = (x.numpy() for x in icosphere(level))
     print(f"\n[5] Meshes(V, F) + validation + cotmatrix + massmatrix, icosphere({level}): "
-          f"{v.shape[0]:,} V / {f.shape[0]:,} F")
+          f"{v.shape[0]:,} V / {f.shape[0]:,} F; THP_MEM_ALLOC_ENABLE={os.environ.get('THP_MEM_ALLOC_ENABLE')}")
 
     def ours():
         m = Meshes(v, f)
@@ -204,7 +213,8 @@ def bench_construction(level: int, repeats: int, threads: int, tmp: Path) -> Non
         import igl
     except ImportError:
         igl = None
-    cases = {"ours": ours, "ours, one pass (stiffness_and_mass)": fused}
+    cases = {"ours": ours, "ours, one pass (stiffness_and_mass)": fused,
+             "Meshes(V, F) alone (checks, topology, validation)": lambda: Meshes(v, f)}
     if igl is not None:
         cases["libigl"] = lambda: (igl.cotmatrix(v, f), igl.massmatrix(v, f, igl.MASSMATRIX_TYPE_VORONOI))
     times = {k: [] for k in cases}
@@ -214,8 +224,8 @@ def bench_construction(level: int, repeats: int, threads: int, tmp: Path) -> Non
     cpu_before, wall_before = _timed(before)
     med = {k: np.median(np.array(t), axis=0) for k, t in times.items()}
     for k, (c, w) in med.items():
-        print(f"    {k:38s} CPU {c:6.3f} s  wall {w:6.3f} s")
-    print(f"    {'before (old topology + validation)':38s} CPU {cpu_before:6.3f} s  wall {wall_before:6.3f} s (once)")
+        print(f"    {k:50s} CPU {c:6.3f} s  wall {w:6.3f} s")
+    print(f"    {'before (old topology + validation)':50s} CPU {cpu_before:6.3f} s  wall {wall_before:6.3f} s (once)")
     np.save(tmp / "v.npy", v)
     np.save(tmp / "f.npy", f)
     load = f"v, f = np.load({str(tmp / 'v.npy')!r}), np.load({str(tmp / 'f.npy')!r})\n"
@@ -227,8 +237,9 @@ def bench_construction(level: int, repeats: int, threads: int, tmp: Path) -> Non
                                  "igl.massmatrix(v, f, igl.MASSMATRIX_TYPE_VORONOI)", threads)
     mesh_mb = (v.nbytes + f.nbytes) / 2**20
     for k, r in fresh.items():
-        print(f"    {k + ', fresh process':38s} CPU {r['cpu']:6.3f} s  wall {r['wall']:6.3f} s  "
-              f"peak +{r['peak_mb']:.0f} MB ({r['peak_mb'] / mesh_mb:.1f}x the {mesh_mb:.0f} MB of V and F)")
+        print(f"    {k + ', fresh process':50s} CPU {r['cpu']:6.3f} s  wall {r['wall']:6.3f} s  "
+              f"peak +{r['peak_mb']:.0f} MB ({r['peak_mb'] / mesh_mb:.1f}x the {mesh_mb:.0f} MB of V and F); "
+              f"then CPU {r['warm']:6.3f} s per call in that process")
     if igl is None:
         print("    libigl not installed (pip install libigl): no peer ratio")
         return
@@ -237,11 +248,13 @@ def bench_construction(level: int, repeats: int, threads: int, tmp: Path) -> Non
     ref_a = igl.massmatrix(v, f, igl.MASSMATRIX_TYPE_VORONOI).diagonal()
     dc = abs(to_scipy(c) + ref_c).max() / abs(ref_c).max()
     da = np.abs(a.values().numpy() - ref_a).max() / ref_a.max()
-    for k in ("ours", "ours, one pass (stiffness_and_mass)"):
+    for k in ("ours", "ours, one pass (stiffness_and_mass)", "Meshes(V, F) alone (checks, topology, validation)"):
         print(f"    ratio {k} / libigl: CPU {med[k][0] / med['libigl'][0]:.2f}x, wall {med[k][1] / med['libigl'][1]:.2f}x "
               f"(target <= 1.0x)")
     print(f"    ratio fresh process: CPU {fresh['ours']['cpu'] / fresh['libigl']['cpu']:.2f}x, "
-          f"wall {fresh['ours']['wall'] / fresh['libigl']['wall']:.2f}x; before / now CPU {cpu_before / med['ours'][0]:.1f}x")
+          f"wall {fresh['ours']['wall'] / fresh['libigl']['wall']:.2f}x; each warm in its own process: CPU "
+          f"{fresh['ours']['warm'] / fresh['libigl']['warm']:.2f}x; before / now CPU {cpu_before / med['ours'][0]:.1f}x")
+    print("    (interleaved in one process, each side's allocations change the other's page faults)")
     print(f"    largest difference from libigl (relative to its largest entry): cotmatrix {dc:.1e}, mass {da:.1e}")
 
 
