@@ -16,7 +16,6 @@ are double, so the answer is as accurate as with a double hierarchy, in as many 
 from __future__ import annotations
 
 import functools
-import itertools
 
 import numpy as np
 import scipy.sparse
@@ -51,8 +50,10 @@ class AMGSolver:
     set-up and a third of the coarse levels' memory.
 
     Args:
-        matrices: a scipy sparse ``(n, n)`` float64, or an iterable of them with one sparsity pattern
-            (each is read once: a generator lets each go before the next is made).
+        matrices: a scipy sparse ``(n, n)`` float64, a sequence of them with one sparsity pattern, or
+            a function ``k -> matrix k`` for ``k < len(scales)``. Each is read twice, for the mean
+            and for its own values, so a function lets each matrix go before the next is made: the
+            set-up holds only the mean (0.34 GB less at 1920 x 1440 x 3).
         scales: ``(n,)`` positive near-null vector ``s`` of the matrix (``None``: ones), or one per
             matrix.
         rtol: relative residual ``||b - A x|| / ||b||`` at which a solve stops.
@@ -65,38 +66,56 @@ class AMGSolver:
             raise InputError("the AMG backend needs pyamg (pip install pyamg)")
         if scipy.sparse.issparse(matrices):
             matrices, scales = [matrices], [scales]
-        pairs = zip(matrices, itertools.repeat(None)) if scales is None else zip(matrices, scales, strict=True)
-        self._A, self._scale, mean = [], [], None
-        for k, (A, scale) in enumerate(pairs):
-            A = scipy.sparse.csr_matrix(A)  # no copy of a CSR
-            if self._A and not (np.array_equal(A.indptr, self._A[0].indptr)
-                                and np.array_equal(A.indices, self._A[0].indices)):
-                raise InputError(f"matrix {k} does not have the sparsity pattern of matrix 0")
-            indices, indptr = (A.indices, A.indptr) if not self._A else (self._A[0].indices, self._A[0].indptr)
-            scale = np.ones(A.shape[0]) if scale is None else np.asarray(scale, dtype=np.float64)
-            if scale.shape != (A.shape[0],) or not (scale > 0).all():
-                raise InputError(f"scale must be a positive ({A.shape[0]},) vector")
-            data = scale[indices]
-            data *= A.data  # A D_s, on the index arrays of matrix 0 (shared, e.g. the grid's pattern)
-            self._A.append(scipy.sparse.csr_matrix((data, indices, indptr), shape=A.shape))
-            self._scale.append(scale)
+        elif not callable(matrices):
+            matrices = list(matrices)
+            scales = [None] * len(matrices) if scales is None else list(scales)
+            if len(scales) != len(matrices):
+                raise InputError(f"{len(matrices)} matrices need as many scales, got {len(scales)}")
+        elif scales is None:
+            raise InputError("matrices given as a function need their scales, one per matrix")
+        get = matrices if callable(matrices) else matrices.__getitem__
+        if not len(scales):
+            raise InputError("AMGSolver needs at least one matrix")
+        self._indices = self._indptr = self._scale = None
+        mean = None
+        for k in range(len(scales)):
+            data = self._scaled_values(get(k), scales, k)
             if mean is None:
                 mean = data.astype(np.float32)
             else:
                 np.add(mean, data, out=mean, casting="unsafe")
-            del A  # the caller's matrix (a generator's) goes before the next one is made
-        if not self._A:
-            raise InputError("AMGSolver needs at least one matrix")
-        first = self._A[0]
-        mean /= len(self._A)
-        self._ml = pyamg.ruge_stuben_solver(scipy.sparse.csr_matrix((mean, first.indices, first.indptr),
-                                                                    shape=first.shape), max_coarse=500)
+            del data
+        mean /= len(scales)
+        shape = (self._indptr.size - 1,) * 2
+        self._ml = pyamg.ruge_stuben_solver(scipy.sparse.csr_matrix((mean, self._indices, self._indptr), shape=shape),
+                                            max_coarse=500)
+        del mean
+        self._ml.levels[0].A = None  # the mean's values were for the set-up only
         for level in self._ml.levels[:-1]:  # restriction by a transposed view of P, not pyamg's second copy
             level.R, level.splitting = level.P.T, None
-        self._fine = [self._ml.levels[0].A] if len(self._A) == 1 else \
-            [scipy.sparse.csr_matrix((A.data.astype(np.float32), A.indices, A.indptr), shape=A.shape) for A in self._A]
-        self._ml.levels[0].A = None  # the mean's values were for the set-up only
+        self._A, self._fine = [], []  # BiCGStab's matrices (double), the smoother's (single)
+        for k in range(len(scales)):
+            data = self._scaled_values(get(k), scales, k)
+            self._fine.append(scipy.sparse.csr_matrix((data.astype(np.float32), self._indices, self._indptr),
+                                                      shape=shape))
+            self._A.append(scipy.sparse.csr_matrix((data, self._indices, self._indptr), shape=shape))
         self.rtol, self.maxiter = float(rtol), int(maxiter)
+
+    def _scaled_values(self, A, scales, k: int) -> np.ndarray:
+        """The values of ``A D_s`` of matrix ``k`` on the index arrays of matrix 0 (shared: e.g. the
+        grid's pattern, one copy for every channel); checks the pattern and the scales."""
+        A = scipy.sparse.csr_matrix(A)  # no copy of a CSR
+        if self._indices is None:
+            self._indices, self._indptr = A.indices, A.indptr
+            n = A.shape[0]
+            self._scale = [np.ones(n) if s is None else np.asarray(s, dtype=np.float64) for s in scales]
+            if any(s.shape != (n,) or not (s > 0).all() for s in self._scale):
+                raise InputError(f"scale must be a positive ({n},) vector")
+        elif not (np.array_equal(A.indptr, self._indptr) and np.array_equal(A.indices, self._indices)):
+            raise InputError(f"matrix {k} does not have the sparsity pattern of matrix 0")
+        data = self._scale[k][self._indices]
+        data *= A.data
+        return data
 
     def _vcycle(self, level: int, A, x: np.ndarray, b: np.ndarray) -> None:
         """One V-cycle on ``A x = b`` from ``level`` down, ``x`` updated in place (pyamg's cycle

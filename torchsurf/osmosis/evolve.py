@@ -61,7 +61,8 @@ def evolve(u0: Tensor, v: Tensor, active: Tensor | None, params: OsmosisParams, 
         reference: ``(B, C, H, W)`` ground truth in ``[0, 1]``, needed by ``stop="mse"``.
         progress: tqdm bar; time_budget: seconds (``None``: unlimited).
     """
-    u0p, vp = positive(u0, params.offset, "u0"), positive(v, params.offset, "v")
+    u0p = positive(u0, params.offset, "u0")
+    vp = u0p if v is u0 else positive(v, params.offset, "v")  # shadow removal starts from v: one copy
     model = build_model(vp, active, params)
     ref = None if reference is None else check_images(reference, "reference")
     if params.scheme == "explicit":

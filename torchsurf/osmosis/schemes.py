@@ -235,9 +235,9 @@ class SemiImplicitOsmosis(_OsmosisScheme):
         system scaled by its ``v`` (the near-null vector of the drift part of ``A``); each host
         matrix is made when the solver reads it (one at a time)."""
         C = c.shape[1]
-        matrices = (self.model.flux.implicit_system(c[b, ch], theta[b, ch], self.tau) for ch in range(C))
         scales = [self.model.v[b, ch].reshape(-1).cpu().numpy() for ch in range(C)]
-        amg = AMGSolver(matrices, scales, self.rtol, self.maxiter)
+        amg = AMGSolver(lambda ch: self.model.flux.implicit_system(c[b, ch], theta[b, ch], self.tau), scales,
+                        self.rtol, self.maxiter)
         return {(b, ch): functools.partial(amg.solve, k=ch) for ch in range(C)}
 
     def _direct(self, flat: Tensor, u: Tensor, items: list[int]) -> Tensor:
@@ -245,8 +245,9 @@ class SemiImplicitOsmosis(_OsmosisScheme):
         after the other (PARDISO threads inside)."""
         coefficients, solvers = [], dict(self._factors)  # the constant model's, or this step's
         C = flat.shape[1]
+        out = flat.clone()
 
-        def solve(job: tuple[int, int]):
+        def solve(job: tuple[int, int]) -> None:
             b, ch = job
             if job not in solvers:
                 if not coefficients:
@@ -260,18 +261,17 @@ class SemiImplicitOsmosis(_OsmosisScheme):
                 solvers.update(new)
                 if self.model.constant:
                     self._factors.update(new)
-            return solvers[job](flat[b, ch].cpu().numpy())  # AMG starts from u^k
+            x = solvers[job](flat[b, ch].cpu().numpy())  # AMG starts from u^k
+            out[b, ch] = torch.from_numpy(x).to(flat.device)  # each solution in place as it comes
 
         jobs = [(b, ch) for b in items for ch in range(C)]
         if self.backend == "superlu":
             if any(job not in solvers for job in jobs):
                 coefficients.extend(self.model.coefficients(u))  # before the threads share it
-            solutions = threaded(solve, jobs)
+            threaded(solve, jobs)
         else:
-            solutions = [solve(job) for job in jobs]
-        out = flat.clone()
-        for (b, ch), x in zip(jobs, solutions):
-            out[b, ch] = torch.from_numpy(x).to(flat.device)
+            for job in jobs:
+                solve(job)
         return out
 
     def _krylov(self, flat: Tensor, u: Tensor, items: list[int]) -> Tensor:
