@@ -22,10 +22,11 @@ agree to the printed difference.
 icosphere subdivisions, 10,242 vertices at 5; p = 1.2 from psi_p of the p = 2 f2, residual
 balancing), iterations 1, 10 and 50: CPU microseconds per edge of the library's prox beside the one
 it replaced (``tests/prox_oracle.py``, the same inputs in the same run), and their largest
-difference. ``--part segment``: ``torchsurf segment --k 3`` (the preset) on the three-lobe mesh
-at each ``--level``, in a child process at one thread: CPU and wall seconds, iterations, and the
-fraction of vertices in their true lobe (best relabelling). Usage:
-``python scripts/bench_plaplacian.py [--part batch|prox|segment|all] [--level 5] [--quick] [--threads N] [--tol T]``.
+difference. ``--part segment``: ``torchsurf segment --k 3`` (the preset) on the three-lobe meshes
+of ``--sizes`` (:data:`SEGMENT_MESHES`), in a child process at one thread: CPU and wall seconds,
+iterations, and the fraction of vertices in their true lobe (best relabelling). Usage:
+``python scripts/bench_plaplacian.py [--part batch|prox|segment|all] [--level 5] [--sizes 10k,100k]
+[--quick] [--threads N] [--tol T]``.
 """
 
 from __future__ import annotations
@@ -54,6 +55,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from prox_oracle import old_edge_prox  # noqa: E402  (the replaced prox, kept as the tests' oracle)
 
 P, N_MESHES, TIMED = 1.5, 4, 20
+#: the three-lobe meshes of ``--part segment``: icosphere levels or UV sphere (n_lat, n_lon)
+SEGMENT_MESHES = {"10k": 5, "100k": (224, 448)}
 CAPS = {"M-PGD": 1000, "M-ADMM": 1000}
 METHODS = {"M-PGD": {"method": "pgd", "alpha": 1.0, "line_search": True, "renormalize": True,
                      "precondition": "laplacian"},
@@ -160,11 +163,11 @@ def prox(args) -> None:
 
 def segment(args) -> None:
     """``torchsurf segment --k 3`` (the preset) on three-lobe meshes, in a child process."""
-    levels = [3] if args.quick else sorted({args.level, 5})
+    sizes = {"quick": 3} if args.quick else {s: SEGMENT_MESHES[s] for s in args.sizes.split(",")}
     with tempfile.TemporaryDirectory() as tmp:
-        for level in levels:
+        for name, level in sizes.items():
             v, f, lobe = three_lobes(level)
-            mesh, out, report = Path(tmp) / f"lobes{level}.ply", Path(tmp) / f"seg{level}", Path(tmp) / f"r{level}.json"
+            mesh, out, report = Path(tmp) / f"lobes{name}.ply", Path(tmp) / f"seg{name}", Path(tmp) / f"r{name}.json"
             write_mesh(mesh, v.numpy(), f.numpy())
             before = resource.getrusage(resource.RUSAGE_CHILDREN)
             tic = time.perf_counter()
@@ -173,7 +176,7 @@ def segment(args) -> None:
             wall = time.perf_counter() - tic
             after = resource.getrusage(resource.RUSAGE_CHILDREN)
             if proc.returncode:
-                print(f"  level {level}: failed: {proc.stderr.strip()}")
+                print(f"segment on {name}: failed: {proc.stderr.strip()}")
                 continue
             cpu = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
             rep = json.loads(report.read_text())
@@ -189,7 +192,8 @@ def segment(args) -> None:
 def main() -> None:
     args = parse_args(__doc__, tol=(float, 1e-4, "stop rule (relative change)"),
                       part=(str, "all", "batch, prox, segment or all"),
-                      level=(int, 5, "icosphere subdivisions of the three-lobe mesh (5: 10,242 vertices)"))
+                      level=(int, 5, "icosphere subdivisions of --part prox's three-lobe mesh (5: 10,242 vertices)"),
+                      sizes=(str, "10k,100k", "--part segment's meshes: 10k (10,242 vertices), 100k (99,906)"))
     for name, fn in (("batch", batch), ("prox", prox), ("segment", segment)):
         if args.part in (name, "all"):
             fn(args)

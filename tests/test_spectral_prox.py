@@ -21,7 +21,7 @@ def energy(z, v1, v2, gamma, p):
 
 
 @pytest.mark.parametrize("p", [1.2, 1.5, 1.8])
-def test_prox_matches_the_old_prox_on_random_inputs(p):
+def test_prox_matches_the_old_prox_on_random_inputs(p, device):
     """Over 3000 inputs (|v| 0.01-2, gamma in {0.5, 5, 50, 160}): the new minimum is at most 1e-7
     above the old one (measured: 6e-9; over 2e4 inputs at p = 1.8 a basin the new sampling misses
     can cost up to 2e-4, so one such input is allowed up to 1e-3), and where the two energies agree
@@ -31,7 +31,8 @@ def test_prox_matches_the_old_prox_on_random_inputs(p):
     mag = 10 ** (torch.rand(n, generator=gen, dtype=torch.float64) * 2.3 - 2)
     v1, v2 = (torch.randn(2, n, generator=gen, dtype=torch.float64) * mag).unbind()
     gamma = torch.tensor([0.5, 5.0, 50.0, 160.0], dtype=torch.float64)[torch.randint(4, (n,), generator=gen)]
-    pt = torch.full((n,), p, dtype=torch.float64)
+    v1, v2, gamma = (x.to(device) for x in (v1, v2, gamma))
+    pt = torch.full((n,), p, dtype=torch.float64, device=device)
     new, old = edge_prox(v1, v2, gamma, pt), old_edge_prox(v1, v2, gamma, pt)
     e_new, e_old = energy(new, v1, v2, gamma, pt), energy(old, v1, v2, gamma, pt)
     excess = (e_new - e_old) / e_old

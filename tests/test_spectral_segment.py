@@ -43,6 +43,15 @@ def test_three_lobes_are_found():
     assert best_match(seg.labels, lobe, 3) >= 0.85
 
 
+def test_three_lobes_on_a_uv_sphere():
+    v, f, lobe = three_lobes((12, 24))
+    assert v.shape == (11 * 24 + 2, 3) and f.shape == (2 * 11 * 24, 3)
+    Meshes([v], [f])  # valid: no degenerate faces at the poles
+    r = v.norm(dim=1)
+    assert abs(float(r.max()) - (0.35 + 1.6)) < 1e-12 and abs(float(r.min()) - 0.35) < 1e-12  # tips; the poles
+    assert lobe[r.argmax()] == 0 and torch.bincount(lobe[r > 1.9]).tolist() == [1, 1, 1]  # one tip per lobe
+
+
 def test_kmeans_separates_clusters():
     gen = torch.Generator().manual_seed(0)
     centres = torch.tensor([[0.0, 0.0], [5.0, 0.0], [0.0, 5.0]], dtype=torch.float64)

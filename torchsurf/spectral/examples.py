@@ -46,11 +46,14 @@ def dumbbell(n_lat: int = 31, n_lon: int = 32, length: float = 2.0, neck: float 
     return out, f, (z > 0).long()
 
 
-def three_lobes(subdivisions: int = 3, reach: float = 1.6, sharpness: float = 6.0) -> tuple[Tensor, Tensor, Tensor]:
-    """A star of three lobes in the ``xy``-plane, 120° apart: an icosphere whose radius in
+def three_lobes(subdivisions: int | tuple[int, int] = 3, reach: float = 1.6,
+                sharpness: float = 6.0) -> tuple[Tensor, Tensor, Tensor]:
+    """A star of three lobes in the ``xy``-plane, 120° apart: a unit sphere whose radius in
     direction ``u`` is ``0.35 + reach * sum_k max(<u, d_k>, 0)^sharpness``. Label of a vertex:
-    the lobe direction ``d_k`` closest to it."""
-    v, f = icosphere(subdivisions)
+    the lobe direction ``d_k`` closest to it. ``subdivisions``: an icosphere's levels
+    (``10 * 4^levels + 2`` vertices: 10,242 at 5), or ``(n_lat, n_lon)`` of a UV sphere (poles on
+    ``z``, away from the lobes) for sizes between (``(224, 448)``: 99,906 vertices)."""
+    v, f = uv_sphere(*subdivisions) if isinstance(subdivisions, tuple) else icosphere(subdivisions)
     ang = torch.tensor([0.0, 2 * math.pi / 3, 4 * math.pi / 3], dtype=torch.float64)
     d = torch.stack([torch.cos(ang), torch.sin(ang), torch.zeros(3, dtype=torch.float64)], 1)
     cos = v @ d.T
