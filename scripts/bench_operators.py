@@ -60,8 +60,9 @@ def bench_assembly(n: int, repeats: int) -> None:
     t0 = time.perf_counter()
     stiffness_and_mass(mesh)
     first = time.perf_counter() - t0
-    fused = median_time(lambda: stiffness_and_mass(mesh), repeats)
-    separate = median_time(lambda: (cotmatrix(mesh), vertex_areas(mesh)), repeats)
+    # new positions on the same topology each call (a batch keeps its own face pass)
+    fused = median_time(lambda: stiffness_and_mass(mesh.with_verts(v)), repeats)
+    separate = median_time(lambda: (cotmatrix(m := mesh.with_verts(v)), vertex_areas(m)), repeats)
     print(f"\n[1] cot Laplacian + Voronoi mass, torus {v.shape[0]:,} V / {f.shape[0]:,} F")
     print(f"    torchsurf stiffness_and_mass (one pass)      {fused * 1e3:9.1f} ms")
     print(f"    torchsurf cotmatrix + vertex_areas           {separate * 1e3:9.1f} ms")
@@ -89,8 +90,9 @@ def bench_batching(levels: list[int], repeats: int) -> None:
             parts.append((v * (1 + 0.2 * torch.rand(1, generator=g)), f))
         batch = Meshes([p[0] for p in parts], [p[1] for p in parts], validate=False)
         singles = [Meshes(*p, validate=False) for p in parts]
-        tb = median_time(lambda: stiffness_and_mass(batch), repeats)
-        ts = median_time(lambda: [stiffness_and_mass(m) for m in singles], repeats)
+        vb = batch.verts_packed()
+        tb = median_time(lambda: stiffness_and_mass(batch.with_verts(vb)), repeats)
+        ts = median_time(lambda: [stiffness_and_mass(m.with_verts(m.verts_packed())) for m in singles], repeats)
         print(f"    16 x {parts[0][1].shape[0]:>6,} faces: batched {tb * 1e3:8.2f} ms, separate {ts * 1e3:8.2f} ms, "
               f"ratio {tb / ts:.2f}x (target <= 0.5x)")
 
@@ -124,7 +126,7 @@ def bench_device(n: int, repeats: int, device: str) -> None:
         xm = x.to(m.device)
         c, a = stiffness_and_mass(m)
         mat = SparseMatrix.from_coo(add_diagonal(c, a, 1e-3))  # M + t C, t = 1e-3
-        cases = {"stiffness_and_mass": lambda: stiffness_and_mass(m),
+        cases = {"stiffness_and_mass": lambda: stiffness_and_mass(m.with_verts(m.verts_packed())),
                  "SparseMatrix (n x 3) product": lambda: mat.matmul(xm),
                  "cg (M + t C) X = M X0, 3 columns": lambda: cg(mat, a[:, None] * xm, rtol=1e-8)}
         sync = torch.cuda.synchronize if m.device.type == "cuda" else (lambda: None)
