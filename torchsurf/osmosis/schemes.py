@@ -249,19 +249,21 @@ class SemiImplicitOsmosis(_OsmosisScheme):
 
         def solve(job: tuple[int, int]) -> None:
             b, ch = job
-            if job not in solvers:
+            solver = solvers.get(job)
+            if solver is None:
                 if not coefficients:
                     coefficients.extend(self.model.coefficients(u))
                 c, theta = coefficients
-                if self.backend == "amg":
+                if self.backend == "amg":  # the image's other channels share the hierarchy
                     new = self._amg_solvers(c, theta, b)
-                else:
-                    M = self.model.flux.implicit_system(c[b, ch], theta[b, ch], self.tau)
-                    new = {job: self._host_solver(M, b * C + ch)}
-                solvers.update(new)
+                    solvers.update(new)
+                else:  # a lagged model's factor goes after its solve
+                    new = {job: self._host_solver(self.model.flux.implicit_system(c[b, ch], theta[b, ch], self.tau),
+                                                  b * C + ch)}
                 if self.model.constant:
                     self._factors.update(new)
-            x = solvers[job](flat[b, ch].cpu().numpy())  # AMG starts from u^k
+                solver = new[job]
+            x = solver(flat[b, ch].cpu().numpy())  # AMG starts from u^k
             out[b, ch] = torch.from_numpy(x).to(flat.device)  # each solution in place as it comes
 
         jobs = [(b, ch) for b in items for ch in range(C)]
