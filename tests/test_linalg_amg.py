@@ -44,3 +44,30 @@ def test_amg_bad_input_and_no_convergence():
     M, v = _drift_diffusion()  # more unknowns than the coarsest level's 500: iterative
     with pytest.raises(SolverError, match="did not reach"):
         amg.AMGSolver(M, v, rtol=1e-30, maxiter=2).solve(v)
+
+
+def test_one_hierarchy_for_several_matrices_solves_each():
+    systems = [_drift_diffusion(seed=seed) for seed in (0, 1, 2)]  # one pattern, three drifts
+    matrices, scales = [M for M, _ in systems], [v for _, v in systems]
+    shared = amg.AMGSolver(matrices, scales, rtol=1e-12)
+    by_function = amg.AMGSolver(lambda k: matrices[k], scales, rtol=1e-12)
+    for k, (M, v) in enumerate(systems):
+        exact = spl.spsolve(M.tocsc(), v)
+        x = shared.solve(v, k=k)
+        assert np.abs(x - exact).max() / np.abs(exact).max() < 1e-10
+        assert np.array_equal(by_function.solve(v, k=k), x)  # the same matrices, read through a function
+
+
+def test_several_matrices_bad_input():
+    M, v = _drift_diffusion(nx=30)
+    other, _ = _drift_diffusion(nx=31)
+    with pytest.raises(InputError, match="sparsity pattern"):
+        amg.AMGSolver([M, sp.csr_matrix(other[:900, :900])], [v, v])
+    with pytest.raises(InputError, match="as many scales"):
+        amg.AMGSolver([M, M], [v])
+    with pytest.raises(InputError, match="need their scales"):
+        amg.AMGSolver(lambda k: M)
+    with pytest.raises(InputError, match="at least one"):
+        amg.AMGSolver([])
+    with pytest.raises(InputError, match="not one of"):
+        amg.AMGSolver([M, M], [v, v]).solve(v, k=2)
