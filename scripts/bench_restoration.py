@@ -10,7 +10,9 @@
    (every aten operator's tensor operands and results, counted by a dispatch mode), the
    machine's measured copy bandwidth, the floor they give and the iteration's ratio to it.
 3. Cost against size, noisy icospheres of 20k to 1.3M faces: CPU seconds per iteration, the
-   fitted exponent, peak resident memory.
+   fitted exponent, peak resident memory; from ``REORDER_MIN_VERTS`` vertices on (where
+   ``restore`` renumbers the mesh for locality) also the input order's cost and the largest
+   vertex difference between the two.
 4. 8 noisy meshes of different sizes: one batched ``denoise`` call against 8 separate calls.
 
 CPU seconds are ``time.process_time`` of this process with torch at ``--threads`` threads
@@ -208,6 +210,8 @@ def bench_sizes(quick: bool) -> None:
         v, f = icosphere(level)
         mesh = Meshes(add_noise(Meshes(v, f), 0.3, generator=g), f)
         params = load_params("denoise-gaussian", {"tol": 0.0})
+        for reorder in (None, False):  # the topology's caches (and the locality order) built before timing
+            denoise(mesh, params.replace(max_iter=1), reorder=reorder)
         _, cpu_a, _ = timed(lambda: denoise(mesh, params.replace(max_iter=iters)))
         result, cpu_b, wall_b = timed(lambda: denoise(mesh, params.replace(max_iter=2 * iters)))
         per_iter = (cpu_b - cpu_a) / iters
@@ -217,6 +221,13 @@ def bench_sizes(quick: bool) -> None:
         err = float(msae(result.meshes.verts_packed(), v, clean)[0]) / float(msae(mesh.verts_packed(), v, clean)[0])
         print(f"    {f.shape[0]:>9,} faces: {per_iter * 1e3:8.1f} ms CPU per iteration ({per_iter / f.shape[0] * 1e9:5.0f} "
               f"ns per face), peak RSS so far {rss:.2f} GB, MSAE / input {err:.2f}")
+        if v.shape[0] >= pipeline.REORDER_MIN_VERTS:  # the input order: the path before the locality reordering
+            _, cpu_a, _ = timed(lambda: denoise(mesh, params.replace(max_iter=iters), reorder=False))
+            plain, cpu_b, _ = timed(lambda: denoise(mesh, params.replace(max_iter=2 * iters), reorder=False))
+            old = (cpu_b - cpu_a) / iters
+            diff = float((plain.meshes.verts_packed() - result.meshes.verts_packed()).abs().max())
+            print(f"    {'':>9} input order (reorder=False): {old * 1e3:8.1f} ms CPU per iteration, reordered / "
+                  f"input {per_iter / old:.2f}x; largest vertex difference after {2 * iters} iterations {diff:.1e}")
     faces, seconds = np.log([r[0] for r in rows]), np.log([r[1] for r in rows])
     slope = np.polyfit(faces, seconds, 1)[0]
     print(f"    fitted exponent (CPU s per iteration ~ faces^k): k = {slope:.2f} (target <= 1.1)")
