@@ -52,7 +52,7 @@ def _stable_key_order(lo: torch.Tensor, hi: torch.Tensor, n: int) -> torch.Tenso
     """(N,) long: the stable ascending order of the keys ``(lo, hi)`` (N,) in ``[0, n)``."""
     count = lo.numel()
     if lo.device.type != "cpu" or max(count, n) >= 2**31:
-        return torch.sort(lo * n + hi, stable=True)[1]
+        return torch.sort(lo.long() * n + hi, stable=True)[1]
     from scipy.sparse import csr_matrix
 
     # LSD radix sort: a stable counting sort by hi, then one by lo, each scipy's CSR-to-CSC
@@ -101,7 +101,8 @@ class Topology:
         vertex in that face."""
         f = self.faces
         n = self.n_verts
-        lo, hi = torch.empty_like(f), torch.empty_like(f)
+        dtype = torch.int32 if n < 2**31 else torch.long  # half the memory traffic
+        lo, hi = torch.empty_like(f, dtype=dtype), torch.empty_like(f, dtype=dtype)
         descending = torch.empty_like(f, dtype=torch.bool)
         for c in range(3):  # column by column: temporaries of F, not 3F, entries
             i, j = f[:, (c + 1) % 3], f[:, (c + 2) % 3]  # ends of the edge opposite corner c
@@ -110,15 +111,13 @@ class Topology:
             torch.gt(i, j, out=descending[:, c])
         lo, hi = lo.view(-1), hi.view(-1)
         order = _stable_key_order(lo, hi, n)
-        sorted_key = lo.mul_(n).add_(hi).index_select(0, order)
-        del lo, hi
-        first = torch.ones_like(sorted_key, dtype=torch.bool)
-        torch.ne(sorted_key[1:], sorted_key[:-1], out=first[1:])
+        lo, hi = lo.index_select(0, order), hi.index_select(0, order)
+        first = torch.ones_like(lo, dtype=torch.bool)
+        torch.ne(lo[1:], lo[:-1], out=first[1:])
+        first[1:] |= hi[1:] != hi[:-1]
         start = torch.nonzero(first).reshape(-1)
-        uniq = sorted_key.index_select(0, start)
-        counts = torch.diff(start, append=start.new_tensor([sorted_key.numel()]))
-        lo = uniq // n
-        edges = torch.stack([lo, uniq.sub_(lo * n)], dim=1)
+        counts = torch.diff(start, append=start.new_tensor([lo.numel()]))
+        edges = torch.stack([lo.index_select(0, start), hi.index_select(0, start)], dim=1).long()
         return edges, counts, order, start, descending.reshape(-1)
 
     @cached_property
