@@ -231,7 +231,8 @@ def bench_construction(level: int, repeats: int, threads: int, tmp: Path) -> Non
     np.save(tmp / "v.npy", v)
     np.save(tmp / "f.npy", f)
     load = f"v, f = np.load({str(tmp / 'v.npy')!r}), np.load({str(tmp / 'f.npy')!r})\n"
-    fresh = {"ours": _fresh(load + "from torchsurf.structures import Meshes\n"
+    fresh = {"ours": _fresh(load + "import scipy.sparse  # imported by libigl's bindings before its timing\n"
+                            "from torchsurf.structures import Meshes\n"
                             "from torchsurf.ops import cotmatrix, massmatrix\n"
                             "def work():\n    m = Meshes(v, f); cotmatrix(m); massmatrix(m)", threads)}
     if igl is not None:
