@@ -125,8 +125,9 @@ class SpectralParams:
 #: Named presets; ``configs/segment.yaml`` equals ``PRESETS["segment"]``.
 PRESETS: dict[str, dict] = {
     "segment": {"method": "admm", "p": 1.2, "k": 2, "weights": "cotan", "init": "continuation",
-                "continuation_step": 0.2, "continuation_iter": 200, "tol": 1e-6, "max_iter": 1000,
-                "beta": 5.0, "alpha": 1.0, "line_search": True, "renormalize": True, "seed": 0},
+                "continuation_step": 0.4, "continuation_iter": 100, "tol": 1e-6, "max_iter": 200,
+                "beta": 5.0, "residual_balancing": True, "relaxation": 1.6, "alpha": 1.0, "line_search": True,
+                "renormalize": True, "seed": 0},
 }
 
 
