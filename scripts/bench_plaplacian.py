@@ -55,8 +55,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from prox_oracle import old_edge_prox  # noqa: E402  (the replaced prox, kept as the tests' oracle)
 
 P, N_MESHES, TIMED = 1.5, 4, 20
-#: the three-lobe meshes of ``--part segment``: icosphere levels or UV sphere (n_lat, n_lon)
-SEGMENT_MESHES = {"10k": 5, "100k": (224, 448)}
+#: the three-lobe meshes of ``--part segment`` (``three_lobes`` arguments): an icosphere, a geodesic sphere
+SEGMENT_MESHES = {"10k": {"subdivisions": 5}, "100k": {"frequency": 100}}
 CAPS = {"M-PGD": 1000, "M-ADMM": 1000}
 METHODS = {"M-PGD": {"method": "pgd", "alpha": 1.0, "line_search": True, "renormalize": True,
                      "precondition": "laplacian"},
@@ -163,10 +163,10 @@ def prox(args) -> None:
 
 def segment(args) -> None:
     """``torchsurf segment --k 3`` (the preset) on three-lobe meshes, in a child process."""
-    sizes = {"quick": 3} if args.quick else {s: SEGMENT_MESHES[s] for s in args.sizes.split(",")}
+    sizes = {"quick": {"subdivisions": 3}} if args.quick else {s: SEGMENT_MESHES[s] for s in args.sizes.split(",")}
     with tempfile.TemporaryDirectory() as tmp:
-        for name, level in sizes.items():
-            v, f, lobe = three_lobes(level)
+        for name, shape in sizes.items():
+            v, f, lobe = three_lobes(**shape)
             mesh, out, report = Path(tmp) / f"lobes{name}.ply", Path(tmp) / f"seg{name}", Path(tmp) / f"r{name}.json"
             write_mesh(mesh, v.numpy(), f.numpy())
             before = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -193,7 +193,7 @@ def main() -> None:
     args = parse_args(__doc__, tol=(float, 1e-4, "stop rule (relative change)"),
                       part=(str, "all", "batch, prox, segment or all"),
                       level=(int, 5, "icosphere subdivisions of --part prox's three-lobe mesh (5: 10,242 vertices)"),
-                      sizes=(str, "10k,100k", "--part segment's meshes: 10k (10,242 vertices), 100k (99,906)"))
+                      sizes=(str, "10k,100k", "--part segment's meshes: 10k (10,242 vertices), 100k (100,002)"))
     for name, fn in (("batch", batch), ("prox", prox), ("segment", segment)):
         if args.part in (name, "all"):
             fn(args)

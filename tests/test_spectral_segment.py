@@ -12,7 +12,7 @@ from conftest import run_cli
 
 from torchsurf.errors import InputError
 from torchsurf.spectral import PRESETS, load_params
-from torchsurf.spectral.examples import dumbbell, three_lobes
+from torchsurf.spectral.examples import dumbbell, geodesic_sphere, three_lobes
 from torchsurf.spectral.segmentation import kmeans, segment
 from torchsurf.structures import Meshes, write_mesh
 
@@ -43,13 +43,21 @@ def test_three_lobes_are_found():
     assert best_match(seg.labels, lobe, 3) >= 0.85
 
 
-def test_three_lobes_on_a_uv_sphere():
-    v, f, lobe = three_lobes((12, 24))
-    assert v.shape == (11 * 24 + 2, 3) and f.shape == (2 * 11 * 24, 3)
-    Meshes([v], [f])  # valid: no degenerate faces at the poles
+@pytest.mark.parametrize("n", [1, 3, 6])
+def test_geodesic_sphere_counts_and_orientation(n):
+    v, f = geodesic_sphere(n)
+    assert v.shape == (10 * n * n + 2, 3) and f.shape == (20 * n * n, 3)
+    Meshes([v], [f])  # valid: closed, manifold, the shared edge points merged
+    assert float((v.norm(dim=1) - 1).abs().max()) < 1e-15
+    normals = torch.linalg.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    assert bool(((normals * v[f].mean(1)).sum(1) > 0).all())  # outward, as the icosahedron's
+
+
+def test_three_lobes_on_a_geodesic_sphere():
+    v, f, lobe = three_lobes(frequency=6)
     r = v.norm(dim=1)
-    assert abs(float(r.max()) - (0.35 + 1.6)) < 1e-12 and abs(float(r.min()) - 0.35) < 1e-12  # tips; the poles
-    assert lobe[r.argmax()] == 0 and torch.bincount(lobe[r > 1.9]).tolist() == [1, 1, 1]  # one tip per lobe
+    assert abs(float(r.max()) - (0.35 + 1.6)) < 1e-12  # a vertex at the tip of lobe 0, direction (1, 0, 0)
+    assert int(lobe[r.argmax()]) == 0 and int(torch.bincount(lobe, minlength=3).min()) > 0.3 * v.shape[0]
 
 
 def test_kmeans_separates_clusters():
