@@ -45,14 +45,13 @@ import torch
 from benchkit import parse_args
 
 from torchsurf.ops import mesh_graph
-from torchsurf.spectral import admm, laplacian_eigenpairs, p_eigenpairs, psi
+from torchsurf.spectral import laplacian_eigenpairs, p_eigenpairs, psi
 from torchsurf.spectral.examples import three_lobes
 from torchsurf.spectral.prox import edge_energy, edge_prox
-from torchsurf.spectral.subspace import append_orthonormal
 from torchsurf.structures import Meshes, icosphere, write_mesh
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from prox_oracle import old_edge_prox  # noqa: E402  (the replaced prox, kept as the tests' oracle)
+from prox_oracle import admm_prox_inputs, old_edge_prox  # noqa: E402  (the replaced prox: the tests' oracle)
 
 P, N_MESHES, TIMED = 1.5, 4, 20
 #: the three-lobe meshes of ``--part segment`` (``three_lobes`` arguments): an icosphere, a geodesic sphere
@@ -111,30 +110,6 @@ def batch(args) -> None:
               f"{sec_s:.2f} s (ratio {sec_s / sec_b:.2f}x); iterations {its_b} / {its_s}, all converged {conv}; "
               f"lambda_Rp {[round(float(x), 7) for x in batched.lam_rp[:, 1]]}, max batched - single {diff:.1e}; "
               f"RMSR {[float(f'{x:.2e}') for x in batched.rmsr[:, 1]]}")
-
-def admm_prox_inputs(level: int, iterations: tuple[int, ...]) -> tuple[int, list]:
-    """The prox inputs ``(v1, v2, gamma, p, z0)`` of the given M-ADMM iterations (three lobes)."""
-    v, f, _ = three_lobes(level)
-    g = mesh_graph(Meshes([v], [f]), "cotan")
-    f2 = laplacian_eigenpairs(g, 2)[1][:, 1]
-    ones = torch.ones(g.n_verts, dtype=torch.float64)
-    basis = append_orthonormal(ones[:, None][:, :0], ones, g.vertex_batch, 1)
-    seen = []
-
-    def record(*a, **kw):
-        seen.append(a)
-        return edge_prox(*a, **kw)
-
-    admm.edge_prox = record
-    try:
-        scheme = admm.ADMMScheme(g, torch.tensor([1.2], dtype=torch.float64), basis, psi(f2, 1.2),
-                                 residual_balancing=True)
-        state = scheme.init()
-        for _ in range(max(iterations)):
-            state = scheme.step(state, None)
-    finally:
-        admm.edge_prox = edge_prox
-    return g.n_verts, [seen[i - 1] for i in iterations]
 
 
 def timed(fn, *a):

@@ -1,6 +1,7 @@
 """The M-ADMM edge prox as it was before issue 21 (a sampled stationarity curve, ~50 samples
 and three 8-step Newton polishes per edge), kept only as the oracle that
-``tests/test_spectral_prox.py`` compares the library's prox against."""
+``tests/test_spectral_prox.py`` (and ``scripts/bench_plaplacian.py``) compare the library's prox
+against, and the prox inputs of an M-ADMM run to compare them on."""
 
 from __future__ import annotations
 
@@ -9,8 +10,13 @@ import math
 import torch
 from torch import Tensor
 
+from torchsurf.ops import mesh_graph
+from torchsurf.spectral import admm, laplacian_eigenpairs
+from torchsurf.spectral.examples import three_lobes
 from torchsurf.spectral.plaplacian import psi
-from torchsurf.spectral.prox import edge_energy
+from torchsurf.spectral.prox import edge_energy, edge_prox
+from torchsurf.spectral.subspace import append_orthonormal
+from torchsurf.structures import Meshes
 
 
 def _energy(z1: Tensor, z2: Tensor, a: Tensor, b: Tensor, gamma: Tensor, p: Tensor, q: Tensor) -> Tensor:
@@ -150,3 +156,30 @@ def _edge_prox(v1: Tensor, v2: Tensor, gamma: Tensor, p: Tensor, z0: tuple[Tenso
         z1, z2, E = torch.where(keep, c1, z1), torch.where(keep, c2, z2), torch.where(keep, Ec, E)
     z1, z2 = to_cone(z1, z2)
     return torch.where(lin, lin1, z1), torch.where(lin, lin2, z2)
+
+
+def admm_prox_inputs(level: int, iterations: tuple[int, ...]) -> tuple[int, list]:
+    """The vertex count of ``three_lobes(level)`` and the prox inputs ``(v1, v2, gamma, p, z0)`` of
+    the given M-ADMM iterations (1-based) on it: p = 1.2 from psi_p of the p = 2 f2, residual
+    balancing, the library's prox."""
+    v, f, _ = three_lobes(level)
+    g = mesh_graph(Meshes([v], [f]), "cotan")
+    f2 = laplacian_eigenpairs(g, 2)[1][:, 1]
+    ones = torch.ones(g.n_verts, dtype=torch.float64)
+    basis = append_orthonormal(ones[:, None][:, :0], ones, g.vertex_batch, 1)
+    seen = []
+
+    def record(*a, **kw):
+        seen.append(a)
+        return edge_prox(*a, **kw)
+
+    admm.edge_prox = record
+    try:
+        scheme = admm.ADMMScheme(g, torch.tensor([1.2], dtype=torch.float64), basis, psi(f2, 1.2),
+                                 residual_balancing=True)
+        state = scheme.init()
+        for _ in range(max(iterations)):
+            state = scheme.step(state, None)
+    finally:
+        admm.edge_prox = edge_prox
+    return g.n_verts, [seen[i - 1] for i in iterations]

@@ -4,16 +4,9 @@ inputs an M-ADMM run hands it."""
 
 import pytest
 import torch
-from prox_oracle import old_edge_prox
+from prox_oracle import admm_prox_inputs, old_edge_prox
 
-from torchsurf.ops import mesh_graph
-from torchsurf.spectral import laplacian_eigenpairs, psi
-from torchsurf.spectral import admm as admm_module
-from torchsurf.spectral.admm import ADMMScheme
-from torchsurf.spectral.examples import three_lobes
 from torchsurf.spectral.prox import edge_energy, edge_prox
-from torchsurf.spectral.subspace import append_orthonormal
-from torchsurf.structures import Meshes
 
 
 def energy(z, v1, v2, gamma, p):
@@ -42,27 +35,12 @@ def test_prox_matches_the_old_prox_on_random_inputs(p, device):
     assert float(dz[same].max()) < 1e-7
 
 
-def test_prox_matches_the_old_prox_on_admm_inputs(monkeypatch):
-    """The inputs of 30 M-ADMM iterations (three lobes, 642 vertices, p = 1.2, warm start = the
+def test_prox_matches_the_old_prox_on_admm_inputs():
+    """The inputs of M-ADMM iterations 1-26 (three lobes, 642 vertices, p = 1.2, warm start = the
     previous g2): new and old prox agree to 1e-7 max |v| on every edge (measured: 5e-9)."""
-    v, f, _ = three_lobes(3)
-    g = mesh_graph(Meshes([v], [f]), "cotan")
-    f2 = laplacian_eigenpairs(g, 2)[1][:, 1]
-    ones = torch.ones(g.n_verts, dtype=torch.float64)
-    basis = append_orthonormal(ones[:, None][:, :0], ones, g.vertex_batch, 1)
-    seen = []
-
-    def record(*args, **kw):
-        seen.append(args)
-        return edge_prox(*args, **kw)
-
-    monkeypatch.setattr(admm_module, "edge_prox", record)
-    scheme = ADMMScheme(g, torch.tensor([1.2], dtype=torch.float64), basis, psi(f2, 1.2), residual_balancing=True)
-    state = scheme.init()
-    for _ in range(30):
-        state = scheme.step(state, None)
+    _, cases = admm_prox_inputs(3, (1, 6, 11, 16, 21, 26))
     worst = 0.0
-    for v1, v2, gamma, p, z0 in seen[::5]:
+    for v1, v2, gamma, p, z0 in cases:
         new, old = edge_prox(v1, v2, gamma, p, z0), old_edge_prox(v1, v2, gamma, p, z0)
         scale = float(torch.maximum(v1.abs(), v2.abs()).max())
         worst = max(worst, max(float((a - b).abs().max()) for a, b in zip(new, old)) / scale)
