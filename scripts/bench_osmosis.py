@@ -146,7 +146,7 @@ def run_job(spec: dict) -> None:
     cpu, wall = time.process_time() - c0, time.perf_counter() - w0
     np.save(spec["out"], result.image.numpy())
     print(json.dumps({"cpu": cpu, "wall": wall, "steps": int(result.run.iterations[0]),
-                      "peak_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6}))
+                      "peak_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / 1e9}))  # KiB -> GB
 
 
 def step_accuracy(spec: dict) -> None:

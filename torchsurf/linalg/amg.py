@@ -45,15 +45,15 @@ class AMGSolver:
 
     The hierarchy (interpolation and coarse levels) is built once, on the mean of the scaled
     matrices ``A_k D_{s_k}``; each matrix keeps its own finest level (the smoother's matrix, in
-    single precision, and BiCGStab's, in double). On the three channels of an osmosis step this
-    takes the iterations of a hierarchy per channel (5, 5, 6 against 5, 5, 5 at 960 x 720) with one
-    set-up and a third of the coarse levels' memory.
+    single precision, and BiCGStab's, in double). On the channels of an osmosis step this takes
+    about the iterations of a hierarchy per channel, with one set-up and one set of coarse levels
+    (docs/osmosis-megapixel.md).
 
     Args:
         matrices: a scipy sparse ``(n, n)`` float64, a sequence of them with one sparsity pattern, or
             a function ``k -> matrix k`` for ``k < len(scales)``. Each is read twice, for the mean
             and for its own values, so a function lets each matrix go before the next is made: the
-            set-up holds only the mean (0.34 GB less at 1920 x 1440 x 3).
+            set-up holds only the mean.
         scales: ``(n,)`` positive near-null vector ``s`` of the matrix (``None``: ones), or one per
             matrix.
         rtol: relative residual ``||b - A x|| / ||b||`` at which a solve stops.

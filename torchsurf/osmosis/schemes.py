@@ -65,7 +65,7 @@ SOLVERS = ("auto", "direct", "superlu", "pardiso", "amg", "bicgstab")
 PARDISO_MIN_NODES = 100_000
 #: unknowns per system from which ``"auto"`` uses AMG for a constant model (when pyamg loads):
 #: a constant model keeps a factor per channel; a 1920 x 1440 RGB run peaks at 8.5 GB with
-#: PARDISO's three factors (60.6 s CPU) against 3.3 GB with AMG (72.6 s; SuperLU 135.7 s, 10.3 GB).
+#: PARDISO's three factors against 1.95 GB with AMG (docs/osmosis-megapixel.md).
 AMG_MIN_NODES = 1_000_000
 
 
