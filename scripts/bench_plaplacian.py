@@ -8,7 +8,7 @@ does; the eigensolve is timed separately, once): from Gaussian starts neither me
 f2 in a bench-sized budget on meshes this fine.
 * seconds per iteration: :data:`TIMED` iterations with the stop rule off (``tol = 0``);
 * seconds to convergence: the library's stop rule at ``tol`` (relative change, M-ADMM also the
-  primal residual), at most :data:`CAPS` iterations (M-ADMM's per-edge prox costs about 0.4 s
+  primal residual), at most :data:`CAPS` iterations (M-ADMM's per-edge prox costs about 0.06 s
   per iteration per mesh); the batch stops when its last graph does; ``R_p`` and the RMSR reached
   are printed beside, since the relative-change rule says little about the eigen-residual;
 * peer: the same call once per mesh, in a Python loop.
