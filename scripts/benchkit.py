@@ -20,7 +20,10 @@ def parse_args(doc: str, quick: bool = True, **extra) -> argparse.Namespace:
         parser.add_argument("--quick", action="store_true", help="small sizes, few repeats (smoke run)")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
     for name, (kind, default, text) in extra.items():
-        parser.add_argument(f"--{name}", type=kind, default=default, help=text)
+        if kind is bool:  # a flag
+            parser.add_argument(f"--{name.replace('_', '-')}", action="store_true", help=text)
+        else:
+            parser.add_argument(f"--{name}", type=kind, default=default, help=text)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} thread(s)")

@@ -105,7 +105,7 @@ class RestorationScheme(Scheme):
         self.problem, self.params, self.n_items = problem, list(params), len(meshes)
         self.differentiable = differentiable
         shared = ("max_iter", "tol", "gd_steps", "n_solver", "cg_rtol", "cg_maxiter", "armijo_c1", "armijo_shrink",
-                  "rho1_lengths", "refresh_from")
+                  "rho1_lengths", "refresh_from", "stop_rule", "energy_window")
         for name in shared:
             if len({getattr(p, name) for p in self.params}) > 1:
                 raise InputError(f"restoration parameter {name} must be the same for every mesh of a batch")
@@ -134,6 +134,7 @@ class RestorationScheme(Scheme):
         self.beta2 = _per_mesh(self.params, "beta2", v)[self.fb]
         self.ratio = self.beta2 * self.inv_beta1_f  # beta2 / beta1 per face
         self.threshold = _per_mesh(self.params, "threshold", v)[self.eb]
+        self.smooth_weight = _per_mesh(self.params, "smooth_weight", v)[self.eb]
         self.gram = gram_pattern(self.face_a, self.face_b, n_faces)
         self.corners = FaceCorners(self.faces, n_verts)
         self.jump = jump_operator(v.detach(), self.edges, self.face_a, self.face_b, n_faces)
@@ -165,15 +166,18 @@ class RestorationScheme(Scheme):
         lengths = self.edge_lengths(v)
         sharp = self._sharp(n)
         zeros_b = v.new_zeros(self.n_items)
-        return {"verts": v.t(), "normals": n.t(), "rho1": v.new_zeros(3, self.edges.shape[0]).t(),
-                "rho2": torch.zeros_like(n).t(), "sharp": sharp, "lengths": lengths,
-                "step": torch.full_like(zeros_b, self.p0.step_init), "count": zeros_b.clone(),
-                "res_t": zeros_b.clone(), "res_n": zeros_b.clone(), "energy": self._energy(v, n, lengths, sharp)}
+        state = {"verts": v.t(), "normals": n.t(), "rho1": v.new_zeros(3, self.edges.shape[0]).t(),
+                 "rho2": torch.zeros_like(n).t(), "sharp": sharp, "lengths": lengths,
+                 "step": torch.full_like(zeros_b, self.p0.step_init), "count": zeros_b.clone(),
+                 "res_t": zeros_b.clone(), "res_n": zeros_b.clone(), "energy": self._energy(v, n, lengths, sharp)}
+        if self.p0.stop_rule == "energy":  # J of the last energy_window iterations
+            state["energy_window"] = state["energy"].detach()[:, None].repeat(1, self.p0.energy_window)
+        return state
 
     # ---- the three sub-steps (coordinate-major operands) -----------------------------------
     def t_step(self, DN: torch.Tensor, rho1: torch.Tensor, sharp: torch.Tensor) -> torch.Tensor:
         """(3, E_int) minimiser over ``t`` (thesis 2.20-2.21) for ``DN`` and ``rho1`` (3, E_int)."""
-        smooth = (~sharp).to(DN.dtype)
+        smooth = (~sharp).to(DN.dtype) * self.smooth_weight
         r = (self.beta1 * DN + rho1) / (self.beta1 + 2 * smooth)
         return r * torch.where(sharp, firm_threshold_scale(dot(r, r).sqrt(), self.beta1, self.a), 1.0)
 
@@ -279,7 +283,7 @@ class RestorationScheme(Scheme):
                 ) -> torch.Tensor:
         """(B,) ``J`` of eq. 2.4 from the vertices (3, V), their face normals (3, F) and edge lengths."""
         return restoration_energy(verts, self.target, normals_v, self.jump.with_lengths(lengths), self.weight, sharp,
-                                  self.a, self.vert_segments, self.edge_segments)
+                                  self.a, self.vert_segments, self.edge_segments, self.smooth_weight)
 
     def step(self, state, active):
         v, n, rho1, rho2 = (coordinate_major(state[k]) for k in ("verts", "normals", "rho1", "rho2"))
@@ -300,15 +304,23 @@ class RestorationScheme(Scheme):
             due = (self.refresh > 0) & (torch.remainder(count, self.refresh.clamp(min=1)) == 0)
             source = nv_new if self.p0.refresh_from == "verts" else n_new
             sharp = torch.where(due[self.eb], self._sharp(source), sharp)
-        return {"verts": v_new.t(), "normals": n_new.t(), "rho1": (rho1 - self.beta1 * gap_t).t(),
-                "rho2": (rho2 - self.beta2 * gap_n).t(), "sharp": sharp, "lengths": lengths, "step": step,
-                "count": count, "res_t": self.edge_segments.sum(dot(gap_t, gap_t)).sqrt(),
-                "res_n": self.face_segments.sum(dot(gap_n, gap_n)).sqrt(),
-                "energy": self._energy(v_new, nv_new, lengths, sharp)}
+        new = {"verts": v_new.t(), "normals": n_new.t(), "rho1": (rho1 - self.beta1 * gap_t).t(),
+               "rho2": (rho2 - self.beta2 * gap_n).t(), "sharp": sharp, "lengths": lengths, "step": step,
+               "count": count, "res_t": self.edge_segments.sum(dot(gap_t, gap_t)).sqrt(),
+               "res_n": self.face_segments.sum(dot(gap_n, gap_n)).sqrt(),
+               "energy": self._energy(v_new, nv_new, lengths, sharp)}
+        if "energy_window" in state:
+            new["energy_window"] = torch.cat([state["energy_window"][:, 1:], new["energy"].detach()[:, None]], 1)
+        return new
 
     def residuals(self, state, prev):
-        """Relative change of the vertices per mesh (stop rule 2.30), in centred coordinates."""
-        return relative_change(state["verts"], prev["verts"], self.vb, self.n_items)
+        """Per mesh, the relative change of the centred vertices (stop rule 2.30) or, for
+        ``stop_rule="energy"``, the relative fall of ``J`` per iteration over the window."""
+        if "energy_window" not in state:
+            return relative_change(state["verts"], prev["verts"], self.vb, self.n_items)
+        then, now = prev["energy_window"][:, 0], state["energy"].detach()
+        fall = (then - now).abs() / (self.p0.energy_window * now.abs().clamp(min=torch.finfo(now.dtype).tiny))
+        return torch.where(state["count"] < self.p0.energy_window, torch.ones_like(fall), fall)
 
     def energies(self, state):
         """(B,) ``J`` of eq. 2.4 at the current vertices and mask (normalised units), computed in

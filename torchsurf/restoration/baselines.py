@@ -18,6 +18,8 @@ from __future__ import annotations
 import torch
 
 from ..errors import InputError
+from ..linalg.pattern import SparsityPattern
+from ..linalg.sparse import csr_mm
 from ..ops.geometry import face_areas, face_normals, per_mesh_mean
 from ..ops.laplacian import WEIGHTS, halfedge_weights
 from ..structures.meshes import Meshes, check_meshes
@@ -165,9 +167,13 @@ def filter_face_normals(meshes: Meshes, iterations: int = 20, sigma_r=0.35, sigm
     base = face_areas(verts, faces)[j] * torch.exp(-0.5 * spatial)  # fixed part of the weight
     inv_range = 0.5 / s_r[mesh_of_pair] ** 2
     normals = face_normals(verts, faces)
+    # the pairs are sorted by (i, j): the weighted neighbour sums are one CSR product
+    pattern = SparsityPattern(torch.stack([i, j]), (faces.shape[0], faces.shape[0]))
     for _ in range(iterations):
-        w = base * torch.exp(-inv_range * ((normals[i] - normals[j]) ** 2).sum(1))
-        acc = torch.zeros_like(normals).index_add(0, i, w[:, None] * normals[j])
+        by_coordinate = normals.t().contiguous()  # 1-D gathers (take) are 3x faster than row gathers
+        gap = sum((x.take(i) - x.take(j)) ** 2 for x in by_coordinate)
+        w = base * torch.exp(-inv_range * gap)
+        acc = csr_mm(pattern.csr(w), normals)
         length = acc.norm(dim=1, keepdim=True)
         normals = torch.where(length > 0, acc / length.clamp(min=torch.finfo(acc.dtype).tiny), normals)
     return normals

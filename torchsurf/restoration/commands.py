@@ -54,6 +54,23 @@ def _restore(args, mesh: Meshes, params):
     return out.merge.meshes, out.result, info
 
 
+def _warn(mesh: dict, command: str) -> None:
+    """Say on stderr what the report says about a run that did not end well."""
+    import sys
+
+    if mesh["safeguard"]["kept_input"]:
+        print(f"{command}: warning: the result folded faces against the input's smoothed normals "
+              f"({mesh['safeguard']['folded_result']:.2%} against {mesh['safeguard']['folded_input']:.2%}) or raised the "
+              "energy; the input was kept (see the report's 'safeguard')", file=sys.stderr)
+    elif not mesh["converged"]:
+        other = "denoise-impulsive" if mesh["params"]["a"] > 1 else "denoise-gaussian"
+        hint = (f", or the '{other}' preset if the noise is of that kind (estimated level "
+                f"{mesh['noise_level']:.2f} mean edge lengths)" if command == "denoise" else "")
+        print(f"{command}: warning: not converged after {mesh['iterations']} iterations (relative change "
+              f"{mesh['relative_change'][-1]:.2e} > tol {mesh['params']['tol']:g}); raise max_iter{hint}",
+              file=sys.stderr)
+
+
 def run_command(args) -> None:
     """Execute a parsed ``denoise`` / ``fill-holes`` / ``complete`` command line."""
     paths = _outputs(args)
@@ -84,6 +101,7 @@ def run_command(args) -> None:
         from ..plot import render_mean_curvature
 
         render_mean_curvature([before, result.meshes], args.render, ["before", "after"], overwrite=args.overwrite)
+    _warn(report["meshes"][0], args.command)
     if not args.quiet:
         m = report["meshes"][0]
         print(f"{args.command}: {m['iterations']} iterations ({report['stop_reason']}), {seconds:.1f} s, "

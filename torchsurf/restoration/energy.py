@@ -114,19 +114,22 @@ def sharp_edge_mask(normals: torch.Tensor, face_a: torch.Tensor, face_b: torch.T
 
 def restoration_energy(verts: torch.Tensor, target: torch.Tensor, normals: torch.Tensor, D: JumpOperator,
                        vertex_weight: torch.Tensor, edge_mask: torch.Tensor, a: torch.Tensor,
-                       vertex_segments: Segments, edge_segments: Segments) -> torch.Tensor:
+                       vertex_segments: Segments, edge_segments: Segments,
+                       smooth_weight: torch.Tensor | float = 1.0) -> torch.Tensor:
     """Per-mesh energy ``J`` of thesis eq. 2.4 (B,):
 
-    ``lam/2 sum_i M_V,i |v_i - v0_i|² + sum_e [M_E,e phi(|(DN)_e|; a) + (1 - M_E,e) |(DN)_e|²]``.
+    ``lam/2 sum_i M_V,i |v_i - v0_i|² + sum_e [M_E,e phi(|(DN)_e|; a) + (1 - M_E,e) w_e |(DN)_e|²]``
+    (the thesis has ``w = 1``).
 
     Args:
         verts, target: (3, V); normals: (3, F) the face normals ``N(V)``; D: with the edge
         lengths of ``verts``; vertex_weight: (V,) ``lam M_V``; edge_mask: (E_int,) bool ``M_E``;
-        a: (E_int,) per edge; vertex_segments, edge_segments: the meshes' rows.
+        a: (E_int,) per edge; vertex_segments, edge_segments: the meshes' rows;
+        smooth_weight: ``w``, a number or (E_int,) per edge.
     """
     d = verts - target
     fidelity = vertex_segments.sum(0.5 * vertex_weight * dot(d, d))
     jump = D.apply(normals)
     sq = dot(jump, jump)
-    reg = torch.where(edge_mask, mc_penalty(sq.clamp(min=0).sqrt(), a), sq)
+    reg = torch.where(edge_mask, mc_penalty(sq.clamp(min=0).sqrt(), a), smooth_weight * sq)
     return fidelity + edge_segments.sum(reg)

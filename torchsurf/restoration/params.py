@@ -17,6 +17,8 @@ from ..errors import InputError
 
 N_SOLVERS = ("cg", "direct")
 REFRESH_FROM = ("verts", "normals")
+STOP_RULES = ("change", "energy")
+POSITIVE_INTS = ("max_iter", "gd_steps", "cg_maxiter", "energy_window")
 RHO1_LENGTHS = ("previous", "current")
 
 
@@ -30,9 +32,18 @@ class RestorationParams:
         eps: ``beta1 = eps * a`` (``eps > 1`` keeps the t-step convex, thesis 2.22).
         beta2: penalty of the ``N = N(V)`` constraint.
         threshold: sharp-edge angle of ``M_E`` in degrees (thesis 2.3).
+        smooth_weight: weight ``w`` of the quadratic term on the smooth edges,
+            ``(1 - M_E) w |DN|²`` (the thesis's eq. 2.4 has ``w = 1`` in its units; in units of
+            the mean edge length, where small normal jumps cost far more under the penalty
+            ``phi`` than squared, a larger ``w`` smooths the smooth parts as firmly).
         refresh_every: recompute ``M_E`` every this many iterations (0: never).
         refresh_from: normals of the refresh, ``"verts"`` (``N(V)``) or ``"normals"`` (ADMM ``N``).
-        max_iter, tol: stop rule (2.30): iterations, relative change of the centred vertices.
+        max_iter, tol: at most ``max_iter`` iterations; a mesh stops (converged) once its
+            residual is below ``tol``.
+        stop_rule: the residual: ``"change"``, the relative change of the centred vertices
+            (thesis 2.30), or ``"energy"``, the relative fall of ``J`` per iteration over the last
+            ``energy_window`` iterations, ``|J_{k-w} - J_k| / (w |J_k|)`` (1 until ``w`` are done),
+            which cannot stop while the energy still falls steadily.
         gd_steps: gradient steps per V-subproblem.
         armijo_c1, armijo_shrink: sufficient-decrease constant and step reduction factor.
         step_init, step_max: first trial step; later trials start at ``min(2 * last, step_max)``.
@@ -40,6 +51,18 @@ class RestorationParams:
         cg_rtol, cg_maxiter: CG stopping rule.
         rho1_lengths: edge lengths of ``D`` in the ``rho1`` update: ``"previous"`` (those of the
             N-step) or ``"current"`` (after the V-step).
+        feature_guidance: take ``M_E`` from a guidance field instead of the noisy normals: the
+            edges within ``guidance_rings`` rings of a crease of the bilaterally filtered normals
+            (:func:`~torchsurf.restoration.guidance.feature_gate`) are sharp, all others
+            smooth. The noisy test marks most edges of a noisy mesh sharp, so smooth parts
+            come out faceted; the filtered field is smooth there and keeps the creases.
+        guidance_ratio: the filtered field's crease angle as a fraction of ``threshold``
+            (filtering rounds creases, so their angle there is smaller).
+        guidance_rings: width of the sharp band around a guidance crease, in vertex rings.
+        safeguard: after the run, keep a mesh's input instead of its result when the result has
+            more faces folded against the input's Taubin-smoothed normals than the input has, by
+            more than ``fold_margin`` (a share of the faces), or ends at a higher energy ``J``
+            than it started: a denoised mesh is never worse than its input on these terms.
     """
 
     lam: float = 0.3
@@ -47,10 +70,13 @@ class RestorationParams:
     eps: float = 1.2
     beta2: float = 30.0
     threshold: float = 30.0
+    smooth_weight: float = 1.0
     refresh_every: int = 0
     refresh_from: str = "verts"
     max_iter: int = 200
     tol: float = 1e-6
+    stop_rule: str = "change"
+    energy_window: int = 10
     gd_steps: int = 3
     armijo_c1: float = 1e-4
     armijo_shrink: float = 0.5
@@ -60,9 +86,15 @@ class RestorationParams:
     cg_rtol: float = 1e-10
     cg_maxiter: int = 50
     rho1_lengths: str = "previous"
+    feature_guidance: bool = False
+    guidance_ratio: float = 1.0
+    guidance_rings: int = 1
+    safeguard: bool = False
+    fold_margin: float = 0.005
 
     def __post_init__(self):
-        check_positive(self, ("a", "beta2", "step_init", "step_max", "cg_rtol"), "restoration")
+        check_positive(self, ("a", "beta2", "step_init", "step_max", "cg_rtol", "smooth_weight", "guidance_ratio"),
+                       "restoration")
         if not self.lam >= 0:
             raise InputError(f"restoration parameter lam must be >= 0, got {self.lam}")
         if not self.eps > 1:
@@ -71,13 +103,16 @@ class RestorationParams:
             raise InputError(f"restoration parameter threshold must be in [0, 180] degrees, got {self.threshold}")
         if not (0 < self.armijo_c1 < 1 and 0 < self.armijo_shrink < 1):
             raise InputError("restoration parameters armijo_c1 and armijo_shrink must lie in (0, 1)")
-        for name in ("refresh_every", "max_iter", "gd_steps", "cg_maxiter"):
+        for name in ("refresh_every", "max_iter", "gd_steps", "cg_maxiter", "energy_window", "guidance_rings"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < (0 if name == "refresh_every" else 1):
+            if isinstance(value, bool) or not isinstance(value, int) or value < (1 if name in POSITIVE_INTS else 0):
                 raise InputError(f"restoration parameter {name} must be a positive integer, got {value!r}")
+        if not 0 <= self.fold_margin < 1:
+            raise InputError(f"restoration parameter fold_margin must lie in [0, 1), got {self.fold_margin}")
         if not self.tol >= 0:
             raise InputError(f"restoration parameter tol must be >= 0, got {self.tol}")
-        check_choices(self, {"n_solver": N_SOLVERS, "refresh_from": REFRESH_FROM, "rho1_lengths": RHO1_LENGTHS},
+        check_choices(self, {"n_solver": N_SOLVERS, "refresh_from": REFRESH_FROM, "rho1_lengths": RHO1_LENGTHS,
+                             "stop_rule": STOP_RULES},
                       "restoration")
 
     @property
@@ -89,12 +124,16 @@ class RestorationParams:
         return from_mapping({**dataclasses.asdict(self), **changes}, "replace()")
 
 
-#: Named presets (normalised units). ``configs/<name>.yaml`` holds the same values. The
-#: denoising presets were chosen once per noise family on the shared GuidedDenoising pairs
-#: (``scripts/reproduce_fig2_7.py``); no per-mesh tuning.
+#: Named presets (normalised units). ``configs/<name>.yaml`` holds the same values. The two
+#: denoising presets share every constant but the noise family's ``a``, ``eps`` and ``beta2``;
+#: the shared constants (guidance, smooth weight, threshold, safeguard, stop rule) were chosen
+#: by leave-one-out over the shared GuidedDenoising pairs and 15 meshes made in code
+#: (``scripts/reproduce_fig2_7.py --leave-one-out``); no per-mesh tuning.
+_DENOISE = {"threshold": 15.0, "max_iter": 100, "tol": 1e-4, "stop_rule": "energy", "feature_guidance": True,
+            "guidance_ratio": 1.0, "guidance_rings": 2, "smooth_weight": 3.0, "safeguard": True}
 PRESETS: dict[str, dict] = {
-    "denoise-gaussian": {"lam": 0.3, "a": 1.5, "eps": 1.2, "beta2": 14.0, "threshold": 20.0, "max_iter": 100},
-    "denoise-impulsive": {"lam": 0.3, "a": 0.5, "eps": 1.1, "beta2": 12.0, "threshold": 15.0, "max_iter": 100},
+    "denoise-gaussian": {"lam": 0.3, "a": 1.5, "eps": 1.2, "beta2": 14.0, **_DENOISE},
+    "denoise-impulsive": {"lam": 0.3, "a": 0.5, "eps": 1.1, "beta2": 12.0, **_DENOISE},
     "fill-holes": {"lam": 1.0, "a": 5.0, "eps": 1.2, "beta2": 30.0, "max_iter": 100},
     "complete": {"lam": 1.0, "a": 5.0, "eps": 1.2, "beta2": 30.0, "max_iter": 100},
 }

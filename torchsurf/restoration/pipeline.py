@@ -6,6 +6,7 @@ initial vertices) before the solve, and mapped back afterwards, so parameters ar
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -13,12 +14,19 @@ import torch
 
 from ..errors import InputError
 from ..loop import RunResult, run
-from ..ops.geometry import mean_edge_length
+from ..ops.geometry import face_normals, mean_edge_length
 from ..structures.meshes import Meshes, check_meshes
 from ..structures.reorder import REORDER_MIN_VERTS
 from .admm import Problem, RestorationScheme
+from .baselines import taubin_smoothing
+from .guidance import feature_gate, folded_fraction
 from .locality import SolverOrder
+from .noise import noise_level_from
 from .params import RestorationParams, load_params
+
+
+#: Taubin pairs of the smoothed input behind the noise estimate and the safeguard's reference.
+NOISE_SMOOTHING = 10
 
 
 @dataclass(frozen=True)
@@ -32,6 +40,11 @@ class RestorationResult:
         sharp_edges: (E_int,) bool final ``M_E`` on the interior edges.
         edge_batch: (E_int,) mesh of each interior edge.
         params: the parameters of each mesh.
+        noise_level: (B,) the input's estimated noise level (:func:`estimate_noise_level`,
+            mean edge lengths).
+        folded: (B, 2) share of faces folded against the input's smoothed normals, in the input
+            and in the solver's result (the safeguard's measure; NaN where it is off).
+        fell_back: (B,) bool, the safeguard kept the input (``meshes`` holds it for those meshes).
     """
 
     meshes: Meshes
@@ -39,6 +52,9 @@ class RestorationResult:
     sharp_edges: torch.Tensor
     params: list[RestorationParams]
     edge_batch: torch.Tensor
+    noise_level: torch.Tensor
+    folded: torch.Tensor
+    fell_back: torch.Tensor
 
     @property
     def iterations(self) -> torch.Tensor:
@@ -46,8 +62,9 @@ class RestorationResult:
         return self.run.iterations
 
     def report(self) -> dict:
-        """JSON-ready summary: per mesh iterations, final energy, primal residuals and the
-        energy / relative-change history (normalised units), plus the stop reason and time."""
+        """JSON-ready summary: per mesh whether it converged, iterations, the estimated noise
+        level, the parameters used, the safeguard's verdict, final energy, primal residuals and
+        the energy / relative-change history (normalised units), plus the stop reason and time."""
         hist, state = self.run.history, self.run.state
         energies = hist.energies
         return {
@@ -56,6 +73,11 @@ class RestorationResult:
             "meshes": [{
                 "iterations": int(self.run.iterations[b]),
                 "converged": bool(self.run.converged[b]),
+                "noise_level": float(self.noise_level[b]),
+                "params": dataclasses.asdict(self.params[b]),
+                "safeguard": {"folded_input": _finite_or_none(self.folded[b, 0]),
+                              "folded_result": _finite_or_none(self.folded[b, 1]),
+                              "kept_input": bool(self.fell_back[b])},
                 "energy_initial": float(hist.initial_energies[b]),
                 "energy": energies[:, b][~energies[:, b].isnan()].tolist(),  # NaN: the mesh had frozen
                 "relative_change": hist.residuals[:, b][~hist.residuals[:, b].isnan()].tolist(),
@@ -64,6 +86,10 @@ class RestorationResult:
                 "sharp_edges": int(self.sharp_edges[self.edge_batch == b].sum()),
             } for b in range(len(self.meshes))],
         }
+
+
+def _finite_or_none(x: torch.Tensor) -> float | None:
+    return float(x) if bool(torch.isfinite(x)) else None
 
 
 def _params_per_mesh(params, n: int) -> list[RestorationParams]:
@@ -140,6 +166,19 @@ def restore(meshes: Meshes, params: RestorationParams | str | Sequence = None, *
     if bool(((lock < -1) | (lock > 1)).any()):
         raise InputError("edge_lock entries must be -1 (free), 0 (smooth) or 1 (sharp)")
 
+    with torch.no_grad():
+        smooth = taubin_smoothing(meshes, NOISE_SMOOTHING)
+        noise = noise_level_from(meshes, smooth)
+        guided = torch.tensor([p.feature_guidance for p in plist], device=v.device)[meshes.edge_batch]
+        if bool(guided.any()):  # M_E from the guidance field where the caller left edges free
+            eb = meshes.edge_batch
+            threshold = torch.tensor([p.threshold * p.guidance_ratio for p in plist], dtype=v.dtype, device=v.device)
+            rings = torch.tensor([p.guidance_rings for p in plist], device=v.device)
+            gate = torch.zeros_like(guided)
+            for r in sorted({p.guidance_rings for p in plist if p.feature_guidance}):  # one value, as a rule
+                gate |= (rings[eb] == r) & feature_gate(meshes, threshold[eb], rings=r)
+            lock = torch.where((lock < 0) & guided, gate.long(), lock)
+    inputs = meshes
     if reorder is not None and not isinstance(reorder, bool):
         raise InputError(f"reorder must be None, True or False, got {reorder!r}")
     min_verts = {None: REORDER_MIN_VERTS, True: 0, False: None}[reorder]
@@ -163,8 +202,33 @@ def restore(meshes: Meshes, params: RestorationParams | str | Sequence = None, *
     sharp, edge_batch = result.state["sharp"], scheme.eb
     if order is not None:
         result, out, edge_batch = order.to_input(result, out, edge_batch)
-        sharp, meshes = result.state["sharp"], order.meshes
-    return RestorationResult(meshes.with_verts(out), result, sharp, plist, edge_batch)
+        sharp = result.state["sharp"]
+    out, folded, fell_back = _safeguard(inputs, smooth, out, result, plist)
+    return RestorationResult(inputs.with_verts(out), result, sharp, plist, edge_batch, noise, folded, fell_back)
+
+
+def _safeguard(meshes: Meshes, smooth: torch.Tensor, out: torch.Tensor, result: RunResult,
+               plist: list[RestorationParams]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The input instead of the result for the meshes whose result folds more faces than the
+    input (against the smoothed input's normals, beyond ``fold_margin``) or raised ``J``.
+
+    Returns the vertices (V, 3), the folded shares (B, 2) (NaN where the safeguard is off) and
+    the (B,) bool fallback flags."""
+    n, v = len(meshes), meshes.verts_packed()
+    on = torch.tensor([p.safeguard for p in plist], device=v.device)
+    folded = v.new_full((n, 2), float("nan"))
+    if not bool(on.any()):
+        return out, folded, torch.zeros_like(on)
+    with torch.no_grad():
+        faces, fb = meshes.faces_packed(), meshes.face_batch
+        reference = face_normals(smooth, faces)
+        folded = torch.stack([folded_fraction(v.detach(), faces, reference, fb, n),
+                              folded_fraction(out.detach(), faces, reference, fb, n)], 1)
+        margin = torch.tensor([p.fold_margin for p in plist], dtype=v.dtype, device=v.device)
+        rose = result.state["energy"].detach() > result.history.initial_energies.to(v.device)
+        fell_back = on & ((folded[:, 1] > folded[:, 0] + margin) | rose)
+        folded = torch.where(on[:, None], folded, float("nan"))
+    return torch.where(fell_back[meshes.vertex_batch, None], v, out), folded, fell_back
 
 
 def denoise(meshes: Meshes, params: RestorationParams | str | Sequence = "denoise-gaussian", **kwargs

@@ -51,6 +51,18 @@ def torus(n_major: int = 64, n_minor: int = 32, major: float = 1.0, minor: float
     return v, _grid_faces(n_major, n_minor, True, True)
 
 
+def _ring_faces(n_rings: int, m: int) -> torch.Tensor:
+    """Faces of a closed surface made of a top pole (vertex 0), ``n_rings`` rings of ``m``
+    vertices each (ring ``r`` vertex ``j`` at ``1 + r * m + j``, counter-clockwise seen from
+    above) and a bottom pole (the last vertex), oriented outward."""
+    j = torch.arange(m)
+    top = torch.stack([torch.zeros_like(j), 1 + j, 1 + (j + 1) % m], 1)
+    body = _grid_faces(n_rings, m, False, True) + 1
+    south, last = 1 + n_rings * m, 1 + (n_rings - 1) * m
+    bottom = torch.stack([torch.full_like(j, south), last + (j + 1) % m, last + j], 1)
+    return torch.cat([top, body, bottom])
+
+
 def uv_sphere(n_lat: int = 32, n_lon: int = 64, radius: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
     """Latitude-longitude sphere with one vertex at each pole."""
     if n_lat < 2 or n_lon < 3:
@@ -61,13 +73,52 @@ def uv_sphere(n_lat: int = 32, n_lon: int = 64, radius: float = 1.0) -> tuple[to
     ring = torch.stack([torch.sin(th) * torch.cos(ph), torch.sin(th) * torch.sin(ph), torch.cos(th)], -1)
     v = torch.cat([torch.tensor([[0.0, 0.0, 1.0]], dtype=torch.float64), ring.reshape(-1, 3),
                    torch.tensor([[0.0, 0.0, -1.0]], dtype=torch.float64)]) * radius
-    body = _grid_faces(n_lat - 1, n_lon, False, True) + 1
-    j = torch.arange(n_lon)
-    top = torch.stack([torch.zeros_like(j), 1 + j, 1 + (j + 1) % n_lon], 1)
-    south = v.shape[0] - 1
-    last = 1 + (n_lat - 2) * n_lon
-    bottom = torch.stack([torch.full_like(j, south), last + (j + 1) % n_lon, last + j], 1)
-    return v, torch.cat([top, body, bottom])
+    return v, _ring_faces(n_lat - 1, n_lon)
+
+
+def prism(polygon, height: float = 1.0, layers: int = 1, rings: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
+    """Closed extrusion of a polygon star-shaped about the origin, from ``z = 0`` to ``height``.
+
+    The side walls are ``layers`` rows of quads between copies of the polygon's vertices, each
+    cap ``rings`` concentric copies of the polygon scaled by ``k / rings`` around a centre
+    vertex (a fan of thin triangles when ``rings = 1``, as CAD exports have). Polygon vertices
+    are kept, so its corners and the cap rims are sharp edges of the surface.
+
+    Args:
+        polygon: (m, 2) vertices, counter-clockwise, star-shaped about ``(0, 0)``; ``m >= 3``.
+        height: extrusion length (> 0).
+        layers, rings: subdivisions of the walls (along ``z``) and of each cap (radially).
+
+    Returns:
+        ``(verts, faces)``: ``m (layers + 2 rings - 1) + 2`` vertices, ``2 m (layers + 2 rings - 1)`` faces.
+    """
+    poly = torch.as_tensor(polygon, dtype=torch.float64)
+    if poly.dim() != 2 or poly.shape[1] != 2 or poly.shape[0] < 3:
+        raise InputError(f"prism polygon must have shape (m, 2) with m >= 3, got {tuple(poly.shape)}")
+    if not height > 0 or layers < 1 or rings < 1:
+        raise InputError(f"prism needs height > 0, layers >= 1, rings >= 1; got {height}, {layers}, {rings}")
+    # cross product of consecutive vertices about the origin: > 0 everywhere iff star-shaped, CCW
+    cross = poly[:, 0] * poly.roll(-1, 0)[:, 1] - poly[:, 1] * poly.roll(-1, 0)[:, 0]
+    if not bool((cross > 0).all()):
+        raise InputError("prism polygon must be counter-clockwise and star-shaped about the origin")
+    k = torch.arange(1, rings, dtype=torch.float64) / rings
+    z = torch.arange(layers, -1, -1, dtype=torch.float64) * (height / layers)
+    scale = torch.cat([k, torch.ones(layers + 1, dtype=torch.float64), k.flip(0)])
+    level = torch.cat([torch.full_like(k, height), z, torch.zeros_like(k)])
+    ring = torch.cat([scale[:, None, None] * poly, level[:, None, None].expand(-1, poly.shape[0], 1)], -1)
+    poles = torch.tensor([[0.0, 0.0, height], [0.0, 0.0, 0.0]], dtype=torch.float64)
+    v = torch.cat([poles[:1], ring.reshape(-1, 3), poles[1:]])
+    return v, _ring_faces(scale.shape[0], poly.shape[0])
+
+
+def cylinder(n_around: int = 64, n_height: int = 16, rings: int = 8, radius: float = 1.0, height: float = 2.0
+             ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Closed circular cylinder (a :func:`prism` over a regular ``n_around``-gon of ``radius``):
+    sharp rims, flat caps; few ``n_height`` rows on a tall cylinder give long thin wall triangles."""
+    if n_around < 3:
+        raise InputError(f"cylinder needs n_around >= 3, got {n_around}")
+    t = torch.arange(n_around, dtype=torch.float64) * (2 * math.pi / n_around)
+    return prism(radius * torch.stack([torch.cos(t), torch.sin(t)], 1), height, n_height, rings)
 
 
 def grid(nx: int = 16, ny: int = 16, size: float = 1.0, height=None, jitter: float = 0.0,
