@@ -63,7 +63,7 @@ def test_energy_stop_rule_residual_is_the_windowed_energy_fall_and_stops_a_run()
     p = load_params("denoise-gaussian").replace(stop_rule="energy", energy_window=5, tol=2e-3, max_iter=300)
     result = restore(m, p)
     rep = result.report()["meshes"][0]
-    energies, residual = [rep["energy_initial"]] + rep["energy"], rep["relative_change"]
+    energies, residual = [rep["energy_initial"]] + rep["energy"], rep["residual"]
     assert rep["converged"] and rep["iterations"] < 300
     assert residual[:4] == [1.0] * 4  # fewer than 5 iterations done
     for k in range(5, len(energies)):

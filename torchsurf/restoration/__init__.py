@@ -1,6 +1,7 @@
 """Variational mesh restoration (thesis ch. 2): feature-aware denoising, hole filling and
-context-aware completion by ADMM on the energy (2.4), with the noise model, the metrics, two classic
-baselines, and the denoiser as a differentiable layer (:mod:`.unrolled`)."""
+context-aware completion by ADMM on the energy (2.4), with the noise model and its estimate, the
+guidance mask, the metrics, two classic baselines, and the denoiser as a differentiable layer
+(:mod:`.unrolled`)."""
 
 from ..lazy import lazy_package
 
@@ -15,6 +16,8 @@ __all__ = [
            "bilateral_normal_filtering",
            "complete",
            "denoise",
+           "estimate_noise_level",
+           "feature_gate",
            "fill_holes",
            "hausdorff",
            "load_params",
@@ -29,7 +32,8 @@ __all__ = [
 lazy_package(__name__, {
     ".baselines": ("bilateral_normal_filtering", "taubin_smoothing"),
     ".metrics": ("hausdorff", "mean_normal_angle", "msae", "vertex_error"),
-    ".noise": ("add_noise",),
+    ".guidance": ("feature_gate",),
+    ".noise": ("add_noise", "estimate_noise_level"),
     ".params": ("PRESETS", "RestorationParams", "load_params"),
     ".pipeline": ("RestorationResult", "denoise", "restore"),
     ".tasks": ("Completed", "FilledHoles", "complete", "fill_holes"),

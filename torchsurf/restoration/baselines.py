@@ -169,10 +169,16 @@ def filter_face_normals(meshes: Meshes, iterations: int = 20, sigma_r=0.35, sigm
     normals = face_normals(verts, faces)
     # the pairs are sorted by (i, j): the weighted neighbour sums are one CSR product
     pattern = SparsityPattern(torch.stack([i, j]), (faces.shape[0], faces.shape[0]))
+    # pair-sized work in three reused buffers: at millions of pairs, fresh temporaries cost more
+    # in page faults than the arithmetic; 1-D gathers are 3x faster than row gathers
+    a, b, gap = (torch.empty_like(base) for _ in range(3))
     for _ in range(iterations):
-        by_coordinate = normals.t().contiguous()  # 1-D gathers (take) are 3x faster than row gathers
-        gap = sum((x.take(i) - x.take(j)) ** 2 for x in by_coordinate)
-        w = base * torch.exp(-inv_range * gap)
+        for k, x in enumerate(normals.t().contiguous()):
+            torch.index_select(x, 0, i, out=a)
+            torch.index_select(x, 0, j, out=b)
+            a.sub_(b).square_()
+            gap.copy_(a) if k == 0 else gap.add_(a)  # |n_i - n_j|², summed in coordinate order
+        w = torch.mul(gap, inv_range, out=b).neg_().exp_().mul_(base)
         acc = csr_mm(pattern.csr(w), normals)
         length = acc.norm(dim=1, keepdim=True)
         normals = torch.where(length > 0, acc / length.clamp(min=torch.finfo(acc.dtype).tiny), normals)

@@ -66,9 +66,9 @@ def _warn(mesh: dict, command: str) -> None:
         other = "denoise-impulsive" if mesh["params"]["a"] > 1 else "denoise-gaussian"
         hint = (f", or the '{other}' preset if the noise is of that kind (estimated level "
                 f"{mesh['noise_level']:.2f} mean edge lengths)" if command == "denoise" else "")
-        print(f"{command}: warning: not converged after {mesh['iterations']} iterations (relative change "
-              f"{mesh['relative_change'][-1]:.2e} > tol {mesh['params']['tol']:g}); raise max_iter{hint}",
-              file=sys.stderr)
+        print(f"{command}: warning: not converged after {mesh['iterations']} iterations (stop rule "
+              f"'{mesh['params']['stop_rule']}': residual {mesh['residual'][-1]:.2e} > tol "
+              f"{mesh['params']['tol']:g}); raise max_iter{hint}", file=sys.stderr)
 
 
 def run_command(args) -> None:

@@ -64,7 +64,7 @@ class RestorationResult:
     def report(self) -> dict:
         """JSON-ready summary: per mesh whether it converged, iterations, the estimated noise
         level, the parameters used, the safeguard's verdict, final energy, primal residuals and
-        the energy / relative-change history (normalised units), plus the stop reason and time."""
+        the energy and stop-rule residual history (normalised units), plus the stop reason and time."""
         hist, state = self.run.history, self.run.state
         energies = hist.energies
         return {
@@ -80,7 +80,7 @@ class RestorationResult:
                               "kept_input": bool(self.fell_back[b])},
                 "energy_initial": float(hist.initial_energies[b]),
                 "energy": energies[:, b][~energies[:, b].isnan()].tolist(),  # NaN: the mesh had frozen
-                "relative_change": hist.residuals[:, b][~hist.residuals[:, b].isnan()].tolist(),
+                "residual": hist.residuals[:, b][~hist.residuals[:, b].isnan()].tolist(),  # of the stop rule
                 "primal_residual_t": float(state["res_t"][b]),
                 "primal_residual_n": float(state["res_n"][b]),
                 "sharp_edges": int(self.sharp_edges[self.edge_batch == b].sum()),
@@ -148,6 +148,10 @@ def restore(meshes: Meshes, params: RestorationParams | str | Sequence = None, *
             two orders give the same iterates up to rounding (sums run in another order), and a
             mesh gets the same bits in a batch as alone. Callbacks see the solver's order.
 
+    The input's noise level is estimated (:func:`estimate_noise_level`) for the report; the
+    parameters' ``feature_guidance`` takes ``M_E`` on the free edges from a guidance field and
+    their ``safeguard`` may keep a mesh's input (see :class:`RestorationParams`).
+
     Returns:
         :class:`RestorationResult`.
     """
@@ -169,15 +173,7 @@ def restore(meshes: Meshes, params: RestorationParams | str | Sequence = None, *
     with torch.no_grad():
         smooth = taubin_smoothing(meshes, NOISE_SMOOTHING)
         noise = noise_level_from(meshes, smooth)
-        guided = torch.tensor([p.feature_guidance for p in plist], device=v.device)[meshes.edge_batch]
-        if bool(guided.any()):  # M_E from the guidance field where the caller left edges free
-            eb = meshes.edge_batch
-            threshold = torch.tensor([p.threshold * p.guidance_ratio for p in plist], dtype=v.dtype, device=v.device)
-            rings = torch.tensor([p.guidance_rings for p in plist], device=v.device)
-            gate = torch.zeros_like(guided)
-            for r in sorted({p.guidance_rings for p in plist if p.feature_guidance}):  # one value, as a rule
-                gate |= (rings[eb] == r) & feature_gate(meshes, threshold[eb], rings=r)
-            lock = torch.where((lock < 0) & guided, gate.long(), lock)
+        lock = _guided_lock(meshes, lock, plist)
     inputs = meshes
     if reorder is not None and not isinstance(reorder, bool):
         raise InputError(f"reorder must be None, True or False, got {reorder!r}")
@@ -205,6 +201,22 @@ def restore(meshes: Meshes, params: RestorationParams | str | Sequence = None, *
         sharp = result.state["sharp"]
     out, folded, fell_back = _safeguard(inputs, smooth, out, result, plist)
     return RestorationResult(inputs.with_verts(out), result, sharp, plist, edge_batch, noise, folded, fell_back)
+
+
+def _guided_lock(meshes: Meshes, lock: torch.Tensor, plist: list[RestorationParams]) -> torch.Tensor:
+    """``lock`` (E,) with ``M_E`` from the guidance field (:func:`feature_gate`) on the free
+    edges of the meshes whose parameters ask for it."""
+    eb = meshes.edge_batch
+    guided = torch.tensor([p.feature_guidance for p in plist], device=lock.device)[eb]
+    if not bool(guided.any()):
+        return lock
+    dtype = meshes.verts_packed().dtype
+    threshold = torch.tensor([p.threshold * p.guidance_ratio for p in plist], dtype=dtype, device=lock.device)
+    rings = torch.tensor([p.guidance_rings for p in plist], device=lock.device)
+    gate = torch.zeros_like(guided)
+    for r in sorted({p.guidance_rings for p in plist if p.feature_guidance}):  # one value, as a rule
+        gate |= (rings[eb] == r) & feature_gate(meshes, threshold[eb], rings=r)
+    return torch.where((lock < 0) & guided, gate.long(), lock)
 
 
 def _safeguard(meshes: Meshes, smooth: torch.Tensor, out: torch.Tensor, result: RunResult,
