@@ -58,7 +58,8 @@ def test_bad_item_is_reported_and_a_second_run_skips_the_rest(folder, tmp_path):
     assert len(report) == 20
     assert sorted(k for k, r in report.items() if r["status"] == "ok") == [f"m{i:02d}.obj" for i in range(19)]
     assert report["broken.obj"]["status"] == "failed" and "outside [0, 2)" in report["broken.obj"]["error"]
-    assert all(r["metrics"]["iterations"] == 4 and r["batch_size"] > 1
+    assert all(r["metrics"]["iterations"] == 4 and r["batch_size"] > 1 and r["metrics"]["params"]["max_iter"] == 4
+               and r["metrics"]["converged"] is False and 0.1 < r["metrics"]["noise_level"] < 0.4
                for k, r in report.items() if k != "broken.obj")
     stamps = {p.name: p.stat().st_mtime_ns for p in out.glob("m*.obj")}
     assert len(stamps) == 19 and not (out / "broken.obj").exists()

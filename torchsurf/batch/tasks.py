@@ -87,9 +87,11 @@ def _join(meshes):
 
 
 def _admm_metrics(report: dict) -> list[dict]:
-    return [{"iterations": m["iterations"], "converged": m["converged"], "energy_initial": m["energy_initial"],
+    return [{"iterations": m["iterations"], "converged": m["converged"], "noise_level": m["noise_level"],
+             "kept_input": m["safeguard"]["kept_input"], "energy_initial": m["energy_initial"],
              "energy_final": m["energy"][-1] if m["energy"] else m["energy_initial"],
-             "sharp_edges": m["sharp_edges"], "stop_reason": report["stop_reason"]} for m in report["meshes"]]
+             "sharp_edges": m["sharp_edges"], "stop_reason": report["stop_reason"], "params": m["params"]}
+            for m in report["meshes"]]
 
 
 def _denoise(items, params, outputs) -> list[dict]:
