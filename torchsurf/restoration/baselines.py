@@ -34,11 +34,19 @@ def _check_count(value, name: str, minimum: int) -> int:
 
 
 # ---- Taubin lambda|mu ----------------------------------------------------------------------
-def _umbrella(verts: torch.Tensor, origin: torch.Tensor, target: torch.Tensor, w: torch.Tensor,
-              deg: torch.Tensor) -> torch.Tensor:
-    """(V, 3) ``sum_j w_ij (v_j - v_i) / sum_j w_ij`` (zero where a vertex has no weight)."""
-    acc = torch.zeros_like(verts).index_add(0, origin, w[:, None] * (verts[target] - verts[origin]))
-    return acc / torch.where(deg != 0, deg, torch.ones_like(deg))[:, None]
+class _Umbrella:
+    """``K V = sum_j w_ij (v_j - v_i) / sum_j w_ij`` (zero where a vertex has no weight) as one
+    CSR product ``W V`` over the half-edges sorted by origin, minus ``V``."""
+
+    def __init__(self, origin: torch.Tensor, target: torch.Tensor, w: torch.Tensor, n_verts: int):
+        order = torch.argsort(origin * n_verts + target)
+        pattern = SparsityPattern(torch.stack([origin[order], target[order]]), (n_verts, n_verts))
+        deg = w.new_zeros(n_verts).index_add(0, origin, w)
+        self.weights = pattern.csr(w[order] / torch.where(deg != 0, deg, torch.ones_like(deg))[origin[order]])
+        self.moves = (deg != 0)[:, None]
+
+    def __call__(self, verts: torch.Tensor) -> torch.Tensor:
+        return torch.where(self.moves, csr_mm(self.weights, verts) - verts, 0.0)
 
 
 def taubin_smoothing(meshes: Meshes, iterations: int = 10, lam: float = 0.5, mu: float = -0.53,
@@ -70,11 +78,10 @@ def taubin_smoothing(meshes: Meshes, iterations: int = 10, lam: float = 0.5, mu:
     edges = meshes.topology.edges
     origin, target = edges.reshape(-1), edges.flip(1).reshape(-1)  # half-edge slot order
     verts = meshes.verts_packed().detach()
-    w = halfedge_weights(meshes.detach(), weights).detach()
-    deg = w.new_zeros(verts.shape[0]).index_add(0, origin, w)
+    umbrella = _Umbrella(origin, target, halfedge_weights(meshes.detach(), weights).detach(), verts.shape[0])
     for _ in range(iterations):
-        verts = verts + lam * _umbrella(verts, origin, target, w, deg)
-        verts = verts + mu * _umbrella(verts, origin, target, w, deg)
+        verts = verts + lam * umbrella(verts)
+        verts = verts + mu * umbrella(verts)
     return verts
 
 
