@@ -40,6 +40,17 @@ def test_denoise_writes_mesh_report_render(noisy_box):
     assert Meshes.load(d / "out.obj").faces_packed().equal(Meshes.load(d / "noisy.obj").faces_packed())
 
 
+def test_denoise_says_on_stderr_and_in_the_report_that_it_did_not_converge(noisy_box):
+    d = noisy_box
+    # the energy stop rule needs 10 iterations before it can stop: 3 never converge
+    r = run_cli("denoise", d / "noisy.obj", d / "out.obj", "--set", "max_iter=3", "--report", d / "r.json", "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert "warning: not converged after 3 iterations (stop rule 'energy'" in r.stderr
+    mesh = json.loads((d / "r.json").read_text())["meshes"][0]
+    assert mesh["converged"] is False and mesh["params"]["stop_rule"] == "energy"
+    assert mesh["noise_level"] == pytest.approx(0.3, rel=0.25) and isinstance(mesh["safeguard"]["kept_input"], bool)
+
+
 def test_denoise_never_overwrites_inputs_or_outputs(noisy_box):
     d = noisy_box
     before = (d / "noisy.obj").read_bytes()

@@ -84,5 +84,5 @@ def test_denoise_report_says_noise_level_parameters_and_convergence():
     rep = json.loads(json.dumps(result.report(), allow_nan=False))["meshes"][0]
     assert rep["converged"] is False and rep["iterations"] == 5
     assert rep["noise_level"] == pytest.approx(0.3, rel=0.2)
-    assert rep["params"]["max_iter"] == 5 and rep["params"] == load_params("denoise-gaussian").replace(max_iter=5).__dict__
+    assert rep["params"] == load_params("denoise-gaussian").replace(max_iter=5).__dict__
     assert set(rep["safeguard"]) == {"folded_input", "folded_result", "kept_input"}

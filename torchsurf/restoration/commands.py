@@ -59,9 +59,10 @@ def _warn(mesh: dict, command: str) -> None:
     import sys
 
     if mesh["safeguard"]["kept_input"]:
+        guard = mesh["safeguard"]
         print(f"{command}: warning: the result folded faces against the input's smoothed normals "
-              f"({mesh['safeguard']['folded_result']:.2%} against {mesh['safeguard']['folded_input']:.2%}) or raised the "
-              "energy; the input was kept (see the report's 'safeguard')", file=sys.stderr)
+              f"({guard['folded_result']:.2%} against {guard['folded_input']:.2%}) or raised the energy; "
+              "the input was kept (see the report's 'safeguard')", file=sys.stderr)
     elif not mesh["converged"]:
         other = "denoise-impulsive" if mesh["params"]["a"] > 1 else "denoise-gaussian"
         hint = (f", or the '{other}' preset if the noise is of that kind (estimated level "
