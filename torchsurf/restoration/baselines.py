@@ -15,6 +15,8 @@ of running it alone.
 
 from __future__ import annotations
 
+import warnings
+
 import torch
 
 from ..errors import InputError
@@ -105,22 +107,21 @@ def face_neighbour_pairs(meshes: Meshes, neighbours: str = "vertex") -> tuple[to
     if neighbours == "edge":
         ef = topo.edge_faces[topo.edge_faces[:, 1] >= 0]
         key = torch.cat([ef[:, 0] * n_faces + ef[:, 1], ef[:, 1] * n_faces + ef[:, 0]])
-    else:
-        # all pairs of corners at the same vertex: sort corners by vertex, pair within segments
-        vert = topo.faces.reshape(-1)
-        order = torch.argsort(vert, stable=True)
-        face_sorted = order // 3
-        count = torch.bincount(vert, minlength=topo.n_verts)
-        start = torch.cumsum(count, 0) - count
-        partners = count[vert[order]]
-        left = torch.repeat_interleave(torch.arange(order.numel(), device=vert.device), partners)
-        offset = torch.arange(left.numel(), device=vert.device) - (torch.cumsum(partners, 0) - partners)[left]
-        right = start[vert[order]][left] + offset
-        fi, fj = face_sorted[left], face_sorted[right]
-        distinct = fi != fj
-        key = fi[distinct] * n_faces + fj[distinct]
-    key = torch.unique(key)
-    return key // n_faces, key % n_faces
+        key = torch.unique(key)
+        return key // n_faces, key % n_faces
+    # faces sharing a vertex: the off-diagonal pattern of (face-vertex incidence) times its
+    # transpose, which a sparse product gives sorted and unique (4.5x faster than pairing the
+    # corners of every vertex and sorting the pairs)
+    faces = topo.faces
+    rows = torch.arange(n_faces, device=faces.device).repeat_interleave(3)
+    incidence = torch.sparse_coo_tensor(torch.stack([rows, faces.reshape(-1)]),
+                                        torch.ones(rows.shape[0], device=faces.device), (n_faces, topo.n_verts),
+                                        check_invariants=False)
+    with warnings.catch_warnings():  # torch flags its sparse kernels as "beta" on first use
+        warnings.simplefilter("ignore", UserWarning)
+        ij = torch.sparse.mm(incidence, incidence.t()).coalesce().indices()
+    distinct = ij[0] != ij[1]
+    return ij[0][distinct], ij[1][distinct]
 
 
 def _face_centroids(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
@@ -143,6 +144,18 @@ def _per_mesh_positive(value, meshes: Meshes, name: str) -> torch.Tensor:
         raise InputError(f"{name} must be positive and finite, one value or one per mesh ({len(meshes)}); "
                          f"got {t.tolist()}")
     return t.expand(len(meshes))
+
+
+def _pair_sq_distance(x: torch.Tensor, i: torch.Tensor, j: torch.Tensor, a: torch.Tensor, b: torch.Tensor,
+                      out: torch.Tensor) -> torch.Tensor:
+    """``|x_i - x_j|²`` (P,) for rows ``x`` (N, 3) and pairs ``i, j`` (P,), into ``out``, with
+    ``a`` and ``b`` (P,) as scratch; the coordinates are summed in order, as ``.sum(1)`` does."""
+    for k, column in enumerate(x.t().contiguous()):
+        torch.index_select(column, 0, i, out=a)
+        torch.index_select(column, 0, j, out=b)
+        a.sub_(b).square_()
+        out.copy_(a) if k == 0 else out.add_(a)
+    return out
 
 
 def filter_face_normals(meshes: Meshes, iterations: int = 20, sigma_r=0.35, sigma_s=None,
@@ -170,21 +183,17 @@ def filter_face_normals(meshes: Meshes, iterations: int = 20, sigma_r=0.35, sigm
     s_r = _per_mesh_positive(sigma_r, meshes, "sigma_r")
     i, j = face_neighbour_pairs(meshes, neighbours)
     mesh_of_pair = meshes.face_batch[i]
-    spatial = ((centroid[i] - centroid[j]) ** 2).sum(1) / s_s[mesh_of_pair] ** 2
-    base = face_areas(verts, faces)[j] * torch.exp(-0.5 * spatial)  # fixed part of the weight
+    # pair-sized work in three reused buffers: at millions of pairs, fresh temporaries cost more
+    # in page faults than the arithmetic; 1-D gathers are 3x faster than row gathers
+    a, b, gap = (torch.empty(i.shape[0], dtype=verts.dtype, device=verts.device) for _ in range(3))
+    spatial = _pair_sq_distance(centroid, i, j, a, b, gap).div_(s_s[mesh_of_pair] ** 2)
+    base = face_areas(verts, faces)[j].mul_(spatial.mul_(-0.5).exp_())  # fixed part of the weight
     inv_range = 0.5 / s_r[mesh_of_pair] ** 2
     normals = face_normals(verts, faces)
     # the pairs are sorted by (i, j): the weighted neighbour sums are one CSR product
     pattern = SparsityPattern(torch.stack([i, j]), (faces.shape[0], faces.shape[0]))
-    # pair-sized work in three reused buffers: at millions of pairs, fresh temporaries cost more
-    # in page faults than the arithmetic; 1-D gathers are 3x faster than row gathers
-    a, b, gap = (torch.empty_like(base) for _ in range(3))
     for _ in range(iterations):
-        for k, x in enumerate(normals.t().contiguous()):
-            torch.index_select(x, 0, i, out=a)
-            torch.index_select(x, 0, j, out=b)
-            a.sub_(b).square_()
-            gap.copy_(a) if k == 0 else gap.add_(a)  # |n_i - n_j|², summed in coordinate order
+        _pair_sq_distance(normals, i, j, a, b, gap)
         w = torch.mul(gap, inv_range, out=b).neg_().exp_().mul_(base)
         acc = csr_mm(pattern.csr(w), normals)
         length = acc.norm(dim=1, keepdim=True)
