@@ -36,7 +36,7 @@ def _check_count(value, name: str, minimum: int) -> int:
 
 
 # ---- Taubin lambda|mu ----------------------------------------------------------------------
-class _Umbrella:
+class Umbrella:
     """``K V = sum_j w_ij (v_j - v_i) / sum_j w_ij`` (zero where a vertex has no weight) as one
     CSR product ``W V`` over the half-edges sorted by origin, minus ``V``."""
 
@@ -80,7 +80,7 @@ def taubin_smoothing(meshes: Meshes, iterations: int = 10, lam: float = 0.5, mu:
     edges = meshes.topology.edges
     origin, target = edges.reshape(-1), edges.flip(1).reshape(-1)  # half-edge slot order
     verts = meshes.verts_packed().detach()
-    umbrella = _Umbrella(origin, target, halfedge_weights(meshes.detach(), weights).detach(), verts.shape[0])
+    umbrella = Umbrella(origin, target, halfedge_weights(meshes.detach(), weights).detach(), verts.shape[0])
     for _ in range(iterations):
         verts = verts + lam * umbrella(verts)
         verts = verts + mu * umbrella(verts)

@@ -15,7 +15,7 @@ from ..errors import InputError
 from ..loop import item_median
 from ..ops.geometry import mean_edge_length, per_mesh_mean, vertex_normals
 from ..structures.meshes import Meshes, check_meshes
-from .baselines import taubin_smoothing
+from .baselines import Umbrella, taubin_smoothing
 
 DIRECTIONS = ("normal", "random")
 
@@ -89,10 +89,12 @@ def add_noise(meshes: Meshes, gamma, direction: str = "normal", generator: torch
 
 #: Normal MAD to standard deviation: the MAD of N(0, 1) is 1 / 1.4826.
 MAD_TO_SIGMA = 1.4826
+#: Taubin pairs of the smoothed copy behind the estimate (and the denoiser's safeguard).
+NOISE_SMOOTHING = 10
 
 
 @torch.no_grad()
-def estimate_noise_level(meshes: Meshes, smoothing_iterations: int = 10) -> torch.Tensor:
+def estimate_noise_level(meshes: Meshes, smoothing_iterations: int = NOISE_SMOOTHING) -> torch.Tensor:
     """(B,) noise level ``gamma = sigma / mean edge length`` of each noisy mesh, from itself alone.
 
     The umbrella residual ``r_i = v_i - mean_{j ~ i} v_j`` of a vertex displaced by ``eta_i``
@@ -125,10 +127,10 @@ def estimate_noise_level(meshes: Meshes, smoothing_iterations: int = 10) -> torc
 def noise_level_from(meshes: Meshes, smooth: torch.Tensor) -> torch.Tensor:
     """(B,) :func:`estimate_noise_level` with the smoothed vertices ``smooth`` (V, 3) given."""
     verts, topo, n = meshes.verts_packed().detach(), meshes.topology, len(meshes)
-    e0, e1 = topo.edges[:, 0], topo.edges[:, 1]
-    degree = torch.bincount(topo.edges.reshape(-1), minlength=verts.shape[0]).to(verts.dtype)
-    neighbour_sum = torch.zeros_like(verts).index_add_(0, e0, verts[e1]).index_add_(0, e1, verts[e0])
-    residual = verts - neighbour_sum / degree.clamp(min=1)[:, None]
+    origin, target = topo.edges.reshape(-1), topo.edges.flip(1).reshape(-1)
+    degree = torch.bincount(origin, minlength=verts.shape[0]).to(verts.dtype)
+    # the uniform umbrella is mean_j v_j - v_i: the residual with its sign flipped
+    residual = -Umbrella(origin, target, torch.ones_like(origin, dtype=verts.dtype), verts.shape[0])(verts)
     along = (residual * vertex_normals(smooth, meshes.faces_packed(), "area")).sum(1)
     used = (degree > 0) & ~topo.is_boundary_vertex
     none = torch.bincount(meshes.vertex_batch[used], minlength=n) == 0

@@ -21,12 +21,8 @@ from .admm import Problem, RestorationScheme
 from .baselines import taubin_smoothing
 from .guidance import feature_gate, folded_fraction
 from .locality import SolverOrder
-from .noise import noise_level_from
+from .noise import NOISE_SMOOTHING, noise_level_from
 from .params import RestorationParams, load_params
-
-
-#: Taubin pairs of the smoothed input behind the noise estimate and the safeguard's reference.
-NOISE_SMOOTHING = 10
 
 
 @dataclass(frozen=True)
