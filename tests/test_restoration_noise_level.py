@@ -6,6 +6,7 @@ import json
 import pytest
 import torch
 
+from torchsurf.errors import InputError
 from torchsurf.ops.geometry import face_normals
 from torchsurf.restoration import denoise, restore
 from torchsurf.restoration.guidance import feature_gate
@@ -86,3 +87,15 @@ def test_denoise_report_says_noise_level_parameters_and_convergence():
     assert rep["noise_level"] == pytest.approx(0.3, rel=0.2)
     assert rep["params"] == load_params("denoise-gaussian").replace(max_iter=5).__dict__
     assert set(rep["safeguard"]) == {"folded_input", "folded_result", "kept_input"}
+
+
+def test_bad_arguments_get_one_line_input_errors():
+    m = SHAPES["icosphere"]()
+    with pytest.raises(InputError, match="smoothing_iterations"):
+        estimate_noise_level(m, smoothing_iterations=0)
+    with pytest.raises(InputError, match="fraction"):
+        add_noise(m, 0.3, fraction=1.5)
+    with pytest.raises(InputError, match="threshold_deg"):
+        feature_gate(m, torch.ones(5))
+    with pytest.raises(InputError, match="rings"):
+        feature_gate(m, 20.0, rings=-1)

@@ -16,8 +16,9 @@ import math
 
 import torch
 
+from ..errors import InputError
 from ..ops.geometry import face_normals, per_mesh_mean
-from ..structures.meshes import Meshes
+from ..structures.meshes import Meshes, check_meshes
 from .baselines import filter_face_normals
 
 
@@ -31,8 +32,18 @@ def feature_gate(meshes: Meshes, threshold_deg: torch.Tensor, iterations: int = 
 
     Args:
         meshes: the noisy batch.
-        threshold_deg: (E,) per-edge threshold in degrees (a mesh's ``threshold`` on its edges).
+        threshold_deg: (E,) per-edge threshold in degrees (a mesh's ``threshold`` on its
+            edges), or one number for all.
     """
+    check_meshes(meshes, "feature_gate")
+    n_edges = meshes.topology.n_edges
+    threshold_deg = torch.as_tensor(threshold_deg, dtype=meshes.dtype, device=meshes.device)
+    if threshold_deg.dim() > 1 or threshold_deg.numel() not in (1, n_edges):
+        raise InputError(f"feature_gate: threshold_deg must be one number or one per edge ({n_edges}), "
+                         f"got shape {tuple(threshold_deg.shape)}")
+    threshold_deg = threshold_deg.reshape(-1).expand(n_edges)
+    if isinstance(rings, bool) or not isinstance(rings, int) or rings < 0:
+        raise InputError(f"feature_gate: rings must be an integer >= 0, got {rings!r}")
     normals = filter_face_normals(meshes, iterations)
     topo = meshes.topology
     ef, edges = topo.edge_faces, topo.edges
