@@ -14,6 +14,8 @@
    ``restore`` renumbers the mesh for locality) also the input order's cost and the largest
    vertex difference between the two.
 4. 8 noisy meshes of different sizes: one batched ``denoise`` call against 8 separate calls.
+5. Bilateral normal filtering on the shared pairs: the filter against its first (``index_add``)
+   form with the largest difference, and the whole BNF against the C++ BNF CPU seconds.
 
 CPU seconds are ``time.process_time`` of this process with torch at ``--threads`` threads
 (default 1, like the C++ peers); wall time swings with the machine's load.
@@ -33,7 +35,9 @@ import torch
 from benchkit import copy_bandwidth, data_dir, parse_args
 from torch.utils._python_dispatch import TorchDispatchMode
 
-from torchsurf.restoration import add_noise, denoise, load_params, msae, pipeline
+from torchsurf.ops.geometry import face_areas, face_normals
+from torchsurf.restoration import add_noise, bilateral_normal_filtering, denoise, load_params, msae, pipeline
+from torchsurf.restoration.baselines import face_neighbour_pairs, filter_face_normals
 from torchsurf.restoration import admm as admm_module
 from torchsurf.restoration.admm import RestorationScheme
 from torchsurf.structures import Meshes, box, icosphere
@@ -249,6 +253,41 @@ def bench_batch(levels: list[int], iterations: int) -> None:
           f"{tb:6.2f} s CPU, separate {ts:6.2f} s, ratio {tb / ts:.2f}x (target < 1); max |difference| {diff:.1e}")
 
 
+def filter_normals_by_index_add(meshes: Meshes, iterations: int = 20, sigma_r: float = 0.35) -> torch.Tensor:
+    """The bilateral normal filter as first written here (row gathers, ``index_add`` sums), the
+    reference :func:`filter_face_normals` must equal."""
+    verts, faces = meshes.verts_packed(), meshes.faces_packed()
+    centroid = verts[faces].mean(1)
+    ef = meshes.topology.edge_faces[meshes.topology.edge_faces[:, 1] >= 0]
+    sigma_s = (centroid[ef[:, 0]] - centroid[ef[:, 1]]).norm(dim=1).mean()
+    i, j = face_neighbour_pairs(meshes)
+    base = face_areas(verts, faces)[j] * torch.exp(-0.5 * ((centroid[i] - centroid[j]) ** 2).sum(1) / sigma_s ** 2)
+    normals = face_normals(verts, faces)
+    for _ in range(iterations):
+        w = base * torch.exp(-(0.5 / sigma_r ** 2) * ((normals[i] - normals[j]) ** 2).sum(1))
+        acc = torch.zeros_like(normals).index_add(0, i, w[:, None] * normals[j])
+        length = acc.norm(dim=1, keepdim=True)
+        normals = torch.where(length > 0, acc / length.clamp(min=torch.finfo(acc.dtype).tiny), normals)
+    return normals
+
+
+def bench_bnf(data: Path, quick: bool) -> None:
+    """The bilateral normal filter (BNF's normal stage, the guidance of the presets) against the
+    index_add form, and BNF against the C++ BNF of the peers table."""
+    peers = peer_cpu_seconds(data.parent / "bench" / "denoising-peers.md")
+    pairs = [p for p in PAIRS if (data / "denoising" / p / "Noisy.obj").is_file()]
+    print("\n[5] bilateral normal filtering (20 normal passes; CPU s, 1 thread)")
+    meshes = [(p, Meshes.load(data / "denoising" / p / "Noisy.obj")) for p in pairs] or [
+        ("box(40) noisy", Meshes(*box(40)))]
+    for name, m in meshes[:1] if quick else meshes:
+        new, t_new, _ = timed(lambda: filter_face_normals(m), 3)
+        old, t_old, _ = timed(lambda: filter_normals_by_index_add(m), 3)
+        _, t_bnf, _ = timed(lambda: bilateral_normal_filtering(m), 3)
+        cpp = peers.get(name, (math.nan,))[0]
+        print(f"    {name:20s} filter {t_new:6.3f} s, index_add form {t_old:6.3f} s ({t_old / t_new:4.1f}x), max |difference| "
+              f"{float((new - old).abs().max()):.1e}; whole BNF {t_bnf:6.3f} s against C++ BNF {cpp:6.3f} s")
+
+
 def main() -> None:
     args = parse_args(__doc__)
     data = data_dir()
@@ -258,6 +297,7 @@ def main() -> None:
     print("\n[4] one batched call against separate calls")
     for levels in ([8, 9, 10, 11, 12, 13, 14, 15], [4, 5, 6, 8, 10, 12, 14, 16]):  # similar / very mixed sizes
         bench_batch([max(3, n // 2) for n in levels] if args.quick else levels, 10 if args.quick else 50)
+    bench_bnf(data, args.quick)
 
 
 if __name__ == "__main__":
